@@ -1,0 +1,45 @@
+# Two commands do all the set-up on a fresh machine (see README):
+#   make demo   the closed loop of the real nodes over CAN with the simulated motor
+#   make test   the test suite
+# Both create or reuse .venv (pinned wheels) and the colcon build in install/.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+LOCK := requirements.lock
+BENCH_LOCK := benchmarks/requirements.lock
+STAMP := $(VENV)/.installed-$(shell sha1sum $(LOCK) | cut -c1-12)
+BENCH_STAMP := $(VENV)/.bench-$(shell sha1sum $(BENCH_LOCK) 2>/dev/null | cut -c1-12)
+SOURCES := $(shell find pmsm_control config -type f -not -name '*.pyc') setup.py setup.cfg package.xml
+BUILT := install/pmsm_control/share/pmsm_control/package.xml
+PYTEST_ARGS ?= -q
+ARGS ?=
+
+.PHONY: venv build test demo bench clean
+
+venv: $(STAMP)
+
+$(STAMP): $(LOCK)
+	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --disable-pip-version-check -q -r $(LOCK)
+	@rm -f $(VENV)/.installed-* && touch $@
+
+build: $(BUILT)
+
+$(BUILT): $(STAMP) $(SOURCES)
+	tools/colcon-build
+
+test: build
+	tools/run-local $(VENV)/bin/python -m pytest test $(PYTEST_ARGS)
+
+demo: build
+	tools/run-local install/pmsm_control/lib/pmsm_control/closed_loop $(ARGS)
+
+$(BENCH_STAMP): $(BENCH_LOCK) $(STAMP)
+	$(VENV)/bin/python -m pip install --disable-pip-version-check -q -r $(BENCH_LOCK)
+	@rm -f $(VENV)/.bench-* && touch $@
+
+bench: build $(BENCH_STAMP)
+	tools/run-local benchmarks/run_all
+
+clean:
+	rm -rf build install log
