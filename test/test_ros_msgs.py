@@ -1,0 +1,52 @@
+"""pack/unpack of the loop messages and the layout-label check (no ROS graph needed)."""
+import math
+
+import pytest
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from pmsm_control.drive_interface import COMMAND_LABEL, STATE_LABEL
+from pmsm_control.nodes import ros_msgs
+from pmsm_control.nodes.ros_msgs import (DriveCommand, DriveState, LayoutError, pack_command,
+                                         pack_state, unpack_command, unpack_state)
+
+
+def test_state_round_trip_keeps_every_field_and_label():
+    s = DriveState(seq=2.0**52, stamp=1.5, omega=-62.8, theta=3.1, i_d=0.1, i_q=-2.5,
+                   u_dc=311.0, status=5.0)
+    msg = pack_state(s)
+    assert msg.layout.dim[0].label == STATE_LABEL
+    assert unpack_state(msg) == s
+
+
+def test_command_round_trip():
+    c = DriveCommand(seq=7.0, stamp=0.25, u_d=-1.0, u_q=math.pi, enable=1.0)
+    msg = pack_command(c)
+    assert msg.layout.dim[0].label == COMMAND_LABEL
+    assert unpack_command(msg) == c
+
+
+def test_wrong_label_is_rejected_naming_both_layouts():
+    msg = pack_command(DriveCommand(1, 0, 0, 0, 1))
+    with pytest.raises(LayoutError, match='expected .seq,stamp,omega'):
+        unpack_state(msg)
+
+
+def test_missing_layout_and_wrong_length_are_rejected():
+    msg = Float64MultiArray()
+    msg.data = [0.0] * 8
+    with pytest.raises(LayoutError, match='no layout'):
+        unpack_state(msg)
+    msg.layout.dim = [MultiArrayDimension(label=STATE_LABEL, size=7, stride=7)]
+    msg.data = [0.0] * 7
+    with pytest.raises(LayoutError, match='7 values, expected 8'):
+        unpack_state(msg)
+    with pytest.raises(LayoutError, match='expected 5'):
+        pack_command((1.0, 2.0))
+
+
+def test_loop_qos_is_reliable_keep_last_one_volatile():
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+    q = ros_msgs.LOOP_QOS
+    assert (q.reliability, q.history, q.depth, q.durability) == (
+        ReliabilityPolicy.RELIABLE, HistoryPolicy.KEEP_LAST, 1, DurabilityPolicy.VOLATILE)
+    assert ros_msgs.SETPOINT_QOS.depth == 10 and ros_msgs.OPERATOR_QOS.depth == 100
