@@ -1,0 +1,434 @@
+"""The CAN protocol between drive_bridge and the inverter (config/pmsm_drive.dbc).
+
+The frames, signals and scaling are defined once, in the DBC file, and read with
+cantools; this module adds what a DBC cannot say: the checks a receiver must make
+(unknown ID, wrong DLC, stale or duplicate rolling counter), the pairing of the
+two feedback frames of one inverter sample into one consistent snapshot, and the
+bus-load arithmetic. No ROS and no python-can import: frames are
+``(arbitration_id, bytes)`` pairs; drive_can/bus.py turns them into python-can
+messages. Units are SI (rad/s, rad, A, V), see docs/can_protocol.md.
+
+Frames (11-bit IDs, lower ID wins arbitration):
+    0x110 DriveCommand          counter, answers, u_d, u_q, enable   (Controller -> Inverter)
+    0x120 DriveFeedbackMotion   counter, omega, theta                 (Inverter -> Controller)
+    0x121 DriveFeedbackCurrent  counter, i_d, i_q                     (Inverter -> Controller)
+    0x130 DriveStatus           counter, state, fault_*, u_dc         (Inverter -> Controller)
+
+The measurement of one sample t_k (DESIGN.md, "Timing of one sample") is the pair
+Motion(k) + Current(k) with the same 8-bit counter k mod 256; the command computed
+from it carries ``answers = k mod 256``.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import NamedTuple, Union
+
+import cantools
+
+COUNTER_MODULO = 256
+
+# Drive states (DriveStatus.state).
+DISABLED, ENABLED, FAULT = 0, 1, 2
+STATE_NAMES = {DISABLED: 'DISABLED', ENABLED: 'ENABLED', FAULT: 'FAULT'}
+
+# Fault bits of DriveStatus, bit i of the ``faults`` integer = FAULT_NAMES[i].
+FAULT_NAMES = ('overcurrent', 'overvoltage', 'undervoltage', 'overtemperature',
+               'position_sensor', 'command_timeout', 'command_invalid', 'internal')
+
+# The frames this module expects in the DBC: name -> signals, in payload order.
+_EXPECTED = {
+    'DriveCommand': ('counter', 'answers', 'u_d', 'u_q', 'enable'),
+    'DriveFeedbackMotion': ('counter', 'omega', 'theta'),
+    'DriveFeedbackCurrent': ('counter', 'i_d', 'i_q'),
+    'DriveStatus': ('counter', 'state', *(f'fault_{n}' for n in FAULT_NAMES), 'u_dc'),
+}
+
+
+class ProtocolError(ValueError):
+    """A frame that cannot be encoded or must not be used; the message says why."""
+
+
+class UnknownFrameError(ProtocolError):
+    """Arbitration ID (or an extended/remote frame) not in the protocol."""
+
+
+class FrameLengthError(ProtocolError):
+    """Data length differs from the DBC's DLC for this ID."""
+
+
+class SignalRangeError(ProtocolError):
+    """A value outside the range the signal can carry (or not finite)."""
+
+
+class CounterError(ProtocolError):
+    """Rolling counter repeats (duplicate) or goes back (stale)."""
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind  # 'duplicate' or 'stale'
+
+
+class Command(NamedTuple):
+    counter: int     # rolling counter of command frames, mod 256
+    answers: int     # counter of the feedback sample this command answers
+    u_d: float       # V
+    u_q: float       # V
+    enable: bool
+
+
+class Motion(NamedTuple):
+    counter: int     # inverter sample counter k mod 256
+    omega: float     # mechanical speed, rad/s
+    theta: float     # mechanical angle, rad, [0, 2 pi)
+
+
+class Current(NamedTuple):
+    counter: int
+    i_d: float       # A
+    i_q: float       # A
+
+
+class Status(NamedTuple):
+    counter: int     # sample counter at which the status was taken
+    state: int       # DISABLED / ENABLED / FAULT
+    faults: int      # bit i = FAULT_NAMES[i]
+    u_dc: float      # V
+
+
+class Sample(NamedTuple):
+    """One consistent inverter sample: Motion and Current with the same counter."""
+
+    counter: int
+    omega: float
+    theta: float
+    i_d: float
+    i_q: float
+
+
+Frame = Union[Command, Motion, Current, Status]
+
+
+def default_dbc_path() -> Path:
+    """config/pmsm_drive.dbc of the source tree, else of the installed package share."""
+    here = Path(__file__).resolve().parents[2] / 'config' / 'pmsm_drive.dbc'
+    if here.exists():
+        return here
+    try:  # installed (colcon): share/pmsm_control/config/pmsm_drive.dbc
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory('pmsm_control')) / 'config' / 'pmsm_drive.dbc'
+    except Exception:  # noqa: BLE001 - any failure means: not installed either
+        return here
+
+
+def status_word(state: int, faults: int) -> int:
+    """The ``status`` field of /drive/state: state in bits 0-3, faults in bits 4-11."""
+    return (int(state) & 0xF) | ((int(faults) & 0xFF) << 4)
+
+
+def split_status_word(word: float) -> tuple[int, int]:
+    """Inverse of status_word: (state, faults)."""
+    word = int(word)
+    return word & 0xF, (word >> 4) & 0xFF
+
+
+def fault_names(faults: int) -> list[str]:
+    """Names of the fault bits set in ``faults``."""
+    return [name for i, name in enumerate(FAULT_NAMES) if faults >> i & 1]
+
+
+def counter_delta(new: int, last: int) -> int:
+    """Signed distance from ``last`` to ``new`` on the 8-bit circle, in [-127, 128]."""
+    d = (new - last) % COUNTER_MODULO
+    return d - COUNTER_MODULO if d > COUNTER_MODULO // 2 else d
+
+
+class DriveProtocol:
+    """Encoder/decoder of the four frames, built from the DBC file.
+
+    Encoding rounds to the nearest LSB (cantools). ``clamp=True`` saturates a value
+    outside the signal's range to the range end (what an ADC or a PWM stage does at
+    full scale); ``clamp=False`` raises SignalRangeError. Non-finite values always
+    raise. theta is wrapped into [0, 2 pi) before encoding.
+    """
+
+    def __init__(self, dbc_path: str | Path | None = None):
+        path = Path(dbc_path) if dbc_path else default_dbc_path()
+        try:
+            self.db = cantools.database.load_file(str(path), database_format='dbc',
+                                                  strict=True)
+        except FileNotFoundError:
+            raise ProtocolError(f'{path}: no such DBC file') from None
+        except Exception as exc:  # noqa: BLE001 - cantools raises many types
+            raise ProtocolError(f'{path}: not a usable DBC file ({exc})') from None
+        self.path = path
+        self._msg = {}
+        for name, signals in _EXPECTED.items():
+            try:
+                msg = self.db.get_message_by_name(name)
+            except KeyError:
+                raise ProtocolError(f'{path}: message {name} missing') from None
+            have = tuple(s.name for s in msg.signals)
+            if set(have) != set(signals):
+                raise ProtocolError(f'{path}: {name} has signals {have}, expected {signals}')
+            if msg.is_extended_frame:
+                raise ProtocolError(f'{path}: {name} must use an 11-bit ID')
+            self._msg[name] = msg
+        self.command_id = self._msg['DriveCommand'].frame_id
+        self.motion_id = self._msg['DriveFeedbackMotion'].frame_id
+        self.current_id = self._msg['DriveFeedbackCurrent'].frame_id
+        self.status_id = self._msg['DriveStatus'].frame_id
+        self._by_id = {m.frame_id: m for m in self._msg.values()}
+        self._range = {(m.name, s.name): (s.minimum, s.maximum)
+                       for m in self._msg.values() for s in m.signals}
+        theta = self._msg['DriveFeedbackMotion'].get_signal_by_name('theta')
+        self.theta_lsb = theta.scale
+        self._theta_steps = 1 << theta.length
+        self._decoders = {self.command_id: self._decode_command,
+                          self.motion_id: self._decode_motion,
+                          self.current_id: self._decode_current,
+                          self.status_id: self._decode_status}
+
+    # ---- facts from the DBC -------------------------------------------------------
+    def message(self, name: str):
+        """The cantools Message ``name`` (DriveCommand, DriveFeedbackMotion, ...)."""
+        return self._msg[name]
+
+    def lsb(self, message: str, signal: str) -> float:
+        """Resolution (scale factor) of a signal, in its SI unit."""
+        return self._msg[message].get_signal_by_name(signal).scale
+
+    def length(self, frame_id: int) -> int:
+        """DLC of a frame of the protocol."""
+        return self._by_id[frame_id].length
+
+    def cycle_time(self, frame_id: int) -> float | None:
+        """Nominal cycle time [s] from the DBC's GenMsgCycleTime, or None."""
+        ms = self._by_id[frame_id].cycle_time
+        return ms / 1000.0 if ms else None
+
+    # ---- encoding -----------------------------------------------------------------
+    def _value(self, message: str, signal: str, value: float, clamp: bool) -> float:
+        value = float(value)
+        if not math.isfinite(value):
+            raise SignalRangeError(f'{message}.{signal}: not finite ({value!r})')
+        lo, hi = self._range[(message, signal)]
+        if lo <= value <= hi:
+            return value
+        if clamp:
+            return min(max(value, lo), hi)
+        raise SignalRangeError(f'{message}.{signal}: {value:g} outside [{lo:g}, {hi:g}]')
+
+    @staticmethod
+    def _counter(message: str, counter: int) -> int:
+        if isinstance(counter, bool) or not isinstance(counter, int) or \
+                not 0 <= counter < COUNTER_MODULO:
+            raise SignalRangeError(f'{message}.counter: must be an int in 0..255, got {counter!r}')
+        return counter
+
+    def _encode(self, name: str, values: dict) -> tuple[int, bytes]:
+        msg = self._msg[name]
+        return msg.frame_id, msg.encode(values, scaling=True, strict=True)
+
+    def encode_command(self, counter: int, answers: int, u_d: float, u_q: float,
+                       enable: bool, *, clamp: bool = False) -> tuple[int, bytes]:
+        n = 'DriveCommand'
+        return self._encode(n, {
+            'counter': self._counter(n, counter), 'answers': self._counter(n, answers),
+            'u_d': self._value(n, 'u_d', u_d, clamp), 'u_q': self._value(n, 'u_q', u_q, clamp),
+            'enable': 1 if enable else 0})
+
+    def disable_command(self, counter: int, answers: int = 0) -> tuple[int, bytes]:
+        """A command frame that disables the power stage (zero voltage, enable 0)."""
+        return self.encode_command(counter, answers, 0.0, 0.0, False)
+
+    def encode_motion(self, counter: int, omega: float, theta: float, *,
+                      clamp: bool = True) -> tuple[int, bytes]:
+        n = 'DriveFeedbackMotion'
+        theta = float(theta)
+        if not math.isfinite(theta):
+            raise SignalRangeError(f'{n}.theta: not finite ({theta!r})')
+        # Wrap on the raw grid so that 2 pi - LSB/4 becomes raw 0, not raw 65536.
+        raw = round((theta % (2.0 * math.pi)) / self.theta_lsb) % self._theta_steps
+        return self._encode(n, {'counter': self._counter(n, counter),
+                                'omega': self._value(n, 'omega', omega, clamp),
+                                'theta': raw * self.theta_lsb})
+
+    def encode_current(self, counter: int, i_d: float, i_q: float, *,
+                       clamp: bool = True) -> tuple[int, bytes]:
+        n = 'DriveFeedbackCurrent'
+        return self._encode(n, {'counter': self._counter(n, counter),
+                                'i_d': self._value(n, 'i_d', i_d, clamp),
+                                'i_q': self._value(n, 'i_q', i_q, clamp)})
+
+    def encode_status(self, counter: int, state: int, faults: int, u_dc: float, *,
+                      clamp: bool = True) -> tuple[int, bytes]:
+        n = 'DriveStatus'
+        if state not in STATE_NAMES:
+            raise SignalRangeError(f'{n}.state: must be one of {STATE_NAMES}, got {state!r}')
+        if isinstance(faults, bool) or not isinstance(faults, int) or not 0 <= faults < 256:
+            raise SignalRangeError(f'{n}.faults: must be an int in 0..255, got {faults!r}')
+        values = {'counter': self._counter(n, counter), 'state': state,
+                  'u_dc': self._value(n, 'u_dc', u_dc, clamp)}
+        for i, name in enumerate(FAULT_NAMES):
+            values[f'fault_{name}'] = faults >> i & 1
+        return self._encode(n, values)
+
+    def encode_sample(self, counter: int, omega: float, theta: float, i_d: float,
+                      i_q: float) -> list[tuple[int, bytes]]:
+        """Both feedback frames of one sample, Motion first (the bridge accepts either order)."""
+        return [self.encode_motion(counter, omega, theta),
+                self.encode_current(counter, i_d, i_q)]
+
+    # ---- decoding -----------------------------------------------------------------
+    def decode(self, arbitration_id: int, data: bytes, *, is_extended_id: bool = False,
+               is_remote_frame: bool = False) -> Frame:
+        """Decode one received frame; raises UnknownFrameError or FrameLengthError."""
+        if is_extended_id:
+            raise UnknownFrameError(f'extended ID 0x{arbitration_id:08X} is not in the protocol')
+        decoder = self._decoders.get(arbitration_id)
+        if decoder is None:
+            raise UnknownFrameError(f'unknown ID 0x{arbitration_id:03X}')
+        if is_remote_frame:
+            raise UnknownFrameError(f'remote frame for 0x{arbitration_id:03X} is not used')
+        msg = self._by_id[arbitration_id]
+        if len(data) != msg.length:
+            raise FrameLengthError(f'{msg.name} (0x{arbitration_id:03X}): DLC {len(data)}, '
+                                   f'expected {msg.length}')
+        return decoder(msg.decode(bytes(data), decode_choices=False, scaling=True))
+
+    @staticmethod
+    def _decode_command(v) -> Command:
+        return Command(v['counter'], v['answers'], v['u_d'], v['u_q'], bool(v['enable']))
+
+    @staticmethod
+    def _decode_motion(v) -> Motion:
+        return Motion(v['counter'], v['omega'], v['theta'])
+
+    @staticmethod
+    def _decode_current(v) -> Current:
+        return Current(v['counter'], v['i_d'], v['i_q'])
+
+    @staticmethod
+    def _decode_status(v) -> Status:
+        faults = 0
+        for i, name in enumerate(FAULT_NAMES):
+            faults |= int(v[f'fault_{name}']) << i
+        return Status(v['counter'], int(v['state']), faults, v['u_dc'])
+
+    # ---- bus load -----------------------------------------------------------------
+    def bus_load(self, bitrate: float, rates: dict[int, float] | None = None,
+                 worst_case: bool = True) -> float:
+        """Fraction of the bus used by the protocol at ``rates`` (frame ID -> Hz).
+
+        Default rates are the DBC cycle times (1 kHz command and feedback, status at
+        100 Hz). ``worst_case`` counts the maximum number of stuff bits.
+        """
+        if rates is None:
+            rates = {i: 1.0 / self.cycle_time(i) for i in self._by_id if self.cycle_time(i)}
+        bits = sum(hz * frame_bits(self.length(i), worst_case=worst_case)
+                   for i, hz in rates.items())
+        return bits / bitrate
+
+
+def frame_bits(dlc: int, *, extended: bool = False, worst_case: bool = True) -> int:
+    """Bits a classical CAN data frame occupies on the bus, interframe space included.
+
+    Standard frame: SOF 1, ID 11, RTR 1, IDE 1, r0 1, DLC 4, data 8n, CRC 15, CRC
+    delimiter 1, ACK 2, EOF 7, IFS 3 = 47 + 8n. Stuff bits can occur in the 34 + 8n
+    bits from SOF to the end of the CRC, at most one per 4 after the first
+    (Davis et al., "CAN schedulability analysis refuted, revisited and revised", 2007):
+    floor((34 + 8n - 1) / 4). Extended frames: 54 bits of overhead before stuffing.
+    """
+    if not 0 <= dlc <= 8:
+        raise ValueError(f'DLC must be 0..8, got {dlc}')
+    g = 54 if extended else 34
+    bits = g + 8 * dlc + 13
+    if worst_case:
+        bits += (g + 8 * dlc - 1) // 4
+    return bits
+
+
+class CounterTracker:
+    """Checks an 8-bit rolling counter and unwraps it into an increasing sequence.
+
+    ``update(counter)`` returns the unwrapped sequence number (the first counter
+    starts it) and ``gap`` (samples lost since the previous one, 0 if none), or
+    raises CounterError: 'duplicate' for the same counter again, 'stale' for one
+    that goes back (distance -127..-1). After ``resync_after`` rejected counters in a
+    row (the sender restarted), the tracker accepts the new counter and continues
+    the sequence from there (``resyncs`` counts that).
+    """
+
+    def __init__(self, resync_after: int = 4):
+        self.resync_after = resync_after
+        self.seq = -1
+        self.resyncs = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last counter (e.g. after a feedback timeout); seq keeps increasing."""
+        self.last: int | None = None
+        self.gap = 0
+        self._rejected = 0
+
+    def update(self, counter: int) -> int:
+        if self.last is None:
+            self.seq += 1
+            self.gap = 0
+        else:
+            d = counter_delta(counter, self.last)
+            if d <= 0:
+                self._rejected += 1
+                if self._rejected < self.resync_after:
+                    kind = 'duplicate' if d == 0 else 'stale'
+                    raise CounterError(kind, f'{kind} counter {counter} after {self.last}')
+                self.resyncs += 1
+                d = 1
+            self.seq += d
+            self.gap = d - 1
+        self.last = counter
+        self._rejected = 0
+        return self.seq
+
+
+class SampleAssembler:
+    """Pairs DriveFeedbackMotion and DriveFeedbackCurrent of one sample.
+
+    ``add(frame)`` returns a Sample when the other half with the same counter is
+    already there, else None. A half whose partner never comes is dropped when a
+    half of another sample replaces it (``unpaired`` counts them), so a Sample never
+    mixes two inverter samples.
+    """
+
+    def __init__(self):
+        self._motion: Motion | None = None
+        self._current: Current | None = None
+        self.unpaired = 0
+
+    def reset(self) -> None:
+        self._motion = self._current = None
+
+    def add(self, frame: Motion | Current) -> Sample | None:
+        is_motion = isinstance(frame, Motion)
+        other = self._current if is_motion else self._motion
+        if other is not None and other.counter == frame.counter:
+            m, c = (frame, other) if is_motion else (other, frame)
+            self._motion = self._current = None
+            return Sample(m.counter, m.omega, m.theta, c.i_d, c.i_q)
+        if other is not None:
+            # Halves of two samples: the older one can never be completed.
+            self.unpaired += 1
+            if counter_delta(frame.counter, other.counter) < 0:
+                return None                      # ``frame`` is the older one
+            if is_motion:
+                self._current = None
+            else:
+                self._motion = None
+        if (self._motion if is_motion else self._current) is not None:
+            self.unpaired += 1                   # same half again: keep the newest
+        if is_motion:
+            self._motion = frame
+        else:
+            self._current = frame
+        return None

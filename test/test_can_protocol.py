@@ -1,0 +1,188 @@
+"""The CAN protocol (config/pmsm_drive.dbc via drive_can/protocol.py), no ROS, no bus."""
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from pmsm_control.drive_can import protocol as P
+
+proto = P.DriveProtocol()
+
+
+def test_ids_lengths_and_cycle_times_come_from_the_dbc():
+    assert (proto.command_id, proto.motion_id, proto.current_id, proto.status_id) == \
+        (0x110, 0x120, 0x121, 0x130)
+    assert [proto.length(i) for i in (0x110, 0x120, 0x121, 0x130)] == [7, 6, 5, 5]
+    assert proto.cycle_time(0x110) == pytest.approx(1e-3)
+    assert proto.cycle_time(0x130) == pytest.approx(10e-3)
+
+
+def test_command_round_trip_within_half_an_lsb():
+    rng = random.Random(1)
+    lsb = proto.lsb('DriveCommand', 'u_d')
+    for _ in range(500):
+        c = (rng.randrange(256), rng.randrange(256), rng.uniform(-327.6, 327.6),
+             rng.uniform(-327.6, 327.6), rng.random() < 0.5)
+        fid, data = proto.encode_command(*c)
+        assert fid == 0x110 and len(data) == 7
+        d = proto.decode(fid, data)
+        assert isinstance(d, P.Command)
+        assert (d.counter, d.answers, d.enable) == (c[0], c[1], c[4])
+        assert abs(d.u_d - c[2]) <= lsb / 2 + 1e-12
+        assert abs(d.u_q - c[3]) <= lsb / 2 + 1e-12
+
+
+def test_feedback_round_trip_within_half_an_lsb():
+    rng = random.Random(2)
+    lw = proto.lsb('DriveFeedbackMotion', 'omega')
+    lt = proto.theta_lsb
+    li = proto.lsb('DriveFeedbackCurrent', 'i_q')
+    for _ in range(500):
+        k = rng.randrange(256)
+        omega, theta = rng.uniform(-800, 800), rng.uniform(0, 2 * math.pi)
+        i_d, i_q = rng.uniform(-32, 32), rng.uniform(-32, 32)
+        m, c = (proto.decode(*f) for f in proto.encode_sample(k, omega, theta, i_d, i_q))
+        assert m.counter == c.counter == k
+        assert abs(m.omega - omega) <= lw / 2 + 1e-12
+        # Angle error measured on the circle (2 pi - tiny encodes as 0).
+        err = (m.theta - theta + math.pi) % (2 * math.pi) - math.pi
+        assert abs(err) <= lt / 2 + 1e-12
+        assert 0.0 <= m.theta < 2 * math.pi
+        assert abs(c.i_d - i_d) <= li / 2 + 1e-12 and abs(c.i_q - i_q) <= li / 2 + 1e-12
+
+
+def test_theta_wraps_into_one_turn():
+    for theta, expect in ((2 * math.pi - 1e-7, 0.0), (-0.5, 2 * math.pi - 0.5),
+                          (4 * math.pi + 1.0, 1.0)):
+        m = proto.decode(*proto.encode_motion(0, 0.0, theta))
+        assert m.theta == pytest.approx(expect, abs=proto.theta_lsb)
+
+
+def test_status_round_trip_and_status_word():
+    for state in (P.DISABLED, P.ENABLED, P.FAULT):
+        for faults in (0, 1, 0b10100000, 255):
+            s = proto.decode(*proto.encode_status(17, state, faults, 311.23))
+            assert (s.counter, s.state, s.faults) == (17, state, faults)
+            assert s.u_dc == pytest.approx(311.23, abs=0.005)
+            assert P.split_status_word(P.status_word(state, faults)) == (state, faults)
+    assert P.fault_names(0b100001) == ['overcurrent', 'command_timeout']
+
+
+def test_resolution_is_far_below_what_the_controller_resolves():
+    # docs/can_protocol.md: speed LSB vs the paper's +-2 r/min steady band, voltage
+    # LSB vs the R_s * i error it causes, current LSB vs i_max.
+    assert proto.lsb('DriveFeedbackMotion', 'omega') < (2 * 2 * math.pi / 60) / 1000
+    assert proto.lsb('DriveCommand', 'u_q') / 0.92 < 0.02      # A of steady i error, R_s
+    assert proto.lsb('DriveFeedbackCurrent', 'i_q') <= 1e-3 * 10.0   # <= 0.1 % of i_max
+
+
+def test_out_of_range_raises_or_clamps():
+    with pytest.raises(P.SignalRangeError, match=r'DriveCommand\.u_q: 400 outside'):
+        proto.encode_command(0, 0, 0.0, 400.0, True)
+    c = proto.decode(*proto.encode_command(0, 0, -400.0, 400.0, True, clamp=True))
+    assert (c.u_d, c.u_q) == (pytest.approx(-327.68), pytest.approx(327.67))
+    m = proto.decode(*proto.encode_motion(0, 1e4, 0.0))         # feedback clamps by default
+    assert m.omega == pytest.approx(838.8607)
+    with pytest.raises(P.SignalRangeError, match='omega'):
+        proto.encode_motion(0, 1e4, 0.0, clamp=False)
+    for bad in (math.nan, math.inf):
+        with pytest.raises(P.SignalRangeError, match='not finite'):
+            proto.encode_command(0, 0, bad, 0.0, True, clamp=True)
+        with pytest.raises(P.SignalRangeError, match='not finite'):
+            proto.encode_motion(0, 0.0, bad)
+    for bad in (256, -1, 1.0, True):
+        with pytest.raises(P.SignalRangeError, match='counter'):
+            proto.encode_current(bad, 0.0, 0.0)
+    with pytest.raises(P.SignalRangeError, match='state'):
+        proto.encode_status(0, 7, 0, 300.0)
+    with pytest.raises(P.SignalRangeError, match='faults'):
+        proto.encode_status(0, 0, 256, 300.0)
+
+
+def test_malformed_frames_are_rejected_with_the_reason():
+    with pytest.raises(P.UnknownFrameError, match='unknown ID 0x7FF'):
+        proto.decode(0x7FF, bytes(8))
+    with pytest.raises(P.UnknownFrameError, match='extended'):
+        proto.decode(0x120, bytes(6), is_extended_id=True)
+    with pytest.raises(P.UnknownFrameError, match='remote'):
+        proto.decode(0x120, b'', is_remote_frame=True)
+    _, data = proto.encode_motion(1, 1.0, 1.0)
+    for bad in (data[:-1], data + b'\0', b''):
+        with pytest.raises(P.FrameLengthError, match=rf'DriveFeedbackMotion.*DLC {len(bad)}, '
+                                                     r'expected 6'):
+            proto.decode(0x120, bad)
+
+
+def test_counter_tracker_unwraps_and_detects_duplicate_and_stale():
+    t = P.CounterTracker()
+    seqs = [t.update(k % 256) for k in range(250, 520)]
+    assert seqs == list(range(270))                 # across two wraps
+    with pytest.raises(P.CounterError, match='duplicate') as err:
+        t.update(519 % 256)
+    assert err.value.kind == 'duplicate'
+    with pytest.raises(P.CounterError) as err:
+        t.update(510 % 256)
+    assert err.value.kind == 'stale'
+    assert t.update(523 % 256) == 273 and t.gap == 3   # 520..522 lost
+
+
+def test_counter_tracker_resyncs_after_a_sender_restart():
+    t = P.CounterTracker(resync_after=3)
+    for k in range(100):
+        t.update(k)
+    for k in (0, 1):                                 # restarted sender: looks stale
+        with pytest.raises(P.CounterError):
+            t.update(k)
+    assert t.update(2) == 100 and t.resyncs == 1     # accepted, sequence continues
+    assert t.update(3) == 101
+    t.reset()
+    assert t.update(200) == 102                      # after reset: no stale check
+
+
+def test_assembler_pairs_halves_of_one_sample_only():
+    a = P.SampleAssembler()
+    m = [P.Motion(k, float(k), 0.1 * k) for k in range(5)]
+    c = [P.Current(k, -1.0 * k, float(k)) for k in range(5)]
+    assert a.add(m[0]) is None
+    assert a.add(c[0]) == P.Sample(0, 0.0, 0.0, -0.0, 0.0)
+    assert a.add(c[1]) is None and a.add(m[1]).counter == 1     # either order
+    # Current of sample 2 lost: motion 2 is dropped when sample 3 starts.
+    assert a.add(m[2]) is None and a.add(m[3]) is None
+    assert a.add(c[3]) == P.Sample(3, 3.0, 0.1 * 3, -3.0, 3.0)
+    assert a.unpaired == 1
+    # A late (older) half does not destroy the newer pending one.
+    assert a.add(m[4]) is None and a.add(c[2]) is None and a.add(c[4]).counter == 4
+    assert a.unpaired == 2
+
+
+def test_bus_load_at_the_default_rates():
+    # Standard frame bits with worst-case stuffing: DLC 7 -> 125, 6 -> 115, 5 -> 105.
+    assert [P.frame_bits(n) for n in (0, 5, 6, 7, 8)] == [55, 105, 115, 125, 135]
+    assert [P.frame_bits(n, worst_case=False) for n in (5, 6, 7, 8)] == [87, 95, 103, 111]
+    assert P.frame_bits(8, extended=True) == 160
+    worst = proto.bus_load(1e6)
+    assert worst == pytest.approx((125 + 115 + 105) * 1e3 / 1e6 + 105 * 100 / 1e6)
+    assert proto.bus_load(1e6, worst_case=False) == pytest.approx(
+        (103 + 95 + 87) * 1e-3 + 87e-4)
+    with pytest.raises(ValueError, match='DLC'):
+        P.frame_bits(9)
+
+
+def test_bad_dbc_files_are_named(tmp_path):
+    with pytest.raises(P.ProtocolError, match='no such DBC file'):
+        P.DriveProtocol(tmp_path / 'missing.dbc')
+    bad = tmp_path / 'bad.dbc'
+    bad.write_text('this is not a DBC\n')
+    with pytest.raises(P.ProtocolError, match='bad.dbc: not a usable DBC file'):
+        P.DriveProtocol(bad)
+    text = P.default_dbc_path().read_text()
+    renamed = tmp_path / 'renamed.dbc'
+    renamed.write_text(text.replace('DriveStatus', 'DriveState'))
+    with pytest.raises(P.ProtocolError, match='message DriveStatus missing'):
+        P.DriveProtocol(renamed)
+    other = tmp_path / 'other.dbc'
+    other.write_text(text.replace(' SG_ i_q ', ' SG_ i_x '))
+    with pytest.raises(P.ProtocolError, match='DriveFeedbackCurrent has signals'):
+        P.DriveProtocol(other)
