@@ -1,0 +1,259 @@
+"""The simulated inverter around the plant: power stage, command watchdog, current trip.
+
+A real PMSM inverter does more than apply a voltage: it samples the machine once per
+control period Ts, holds the last voltage command, takes a new command at the next
+PWM update after it arrives, turns its gates off when the commands stop coming
+(watchdog) or when the current exceeds a trip level, and stays off after a fault
+until the controller acknowledges it. ``Inverter`` is that behaviour, with the
+plant of model/pmsm.py (eqs. (1)-(4), ``pmsm_step``) inside, and no I/O: the
+motor_sim node feeds it decoded command frames and sends its samples as feedback.
+
+One control period [t_k, t_k + Ts) is integrated in PWM-period pieces (10 pieces of
+0.1 ms at Ts = 1 ms and 10 kHz, NOTES.md). Per piece:
+- a command that arrived ``a`` seconds after t_k takes effect at the first PWM
+  update at or after ``a`` (``ceil(a / pwm_period)``); a command for sample k in
+  lockstep arrives at a = 0 and holds over the whole period, which is the timing of
+  the offline simulator (DESIGN.md, "Timing of one sample"). ``pmsm_step`` with
+  25 us RK4 substeps gives the same substeps whether it is called once per period
+  or once per piece, so lockstep reproduces the offline plant to rounding.
+- with the gates on, the plant runs on the held (u_d, u_q); after the piece the
+  current magnitude |i_dq| is compared with ``i_trip`` (a drive's hardware trip
+  is faster; 0.1 ms resolution is enough for a simulation).
+- with the gates off, ``coast_step``: the freewheeling diodes clamp the terminals to
+  the DC link, which drives the currents to zero (in L |i| / u_max, 0.2 ms at 10 A),
+  and the rotor coasts under T_L and friction.
+
+States: DISABLED (gates off, waiting for enable), ENABLED (gates on), FAULT (gates
+off, latched). Faults: ``overcurrent`` (|i_dq| > i_trip), ``command_timeout`` (no
+valid command for ``watchdog_timeout`` while ENABLED). A latched fault is cleared
+by a disable/enable cycle: a command with enable = 0 received after the fault,
+then one with enable = 1 (the DBC's "a 0 to 1 edge clears a latched fault").
+The watchdog only runs while ENABLED: a disabled drive expects no commands.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from pmsm_control._jit import njit
+from pmsm_control.config_errors import ConfigError, check_number
+from pmsm_control.model.params import DriveLimits, MotorParams
+from pmsm_control.model.pmsm import I_D, I_Q, OMEGA, THETA, pack_plant, pmsm_step
+
+DISABLED, ENABLED, FAULT = 'DISABLED', 'ENABLED', 'FAULT'
+OVERCURRENT, COMMAND_TIMEOUT = 'overcurrent', 'command_timeout'
+
+TWO_PI = 2.0 * math.pi
+
+# indices into the coast parameter vector (pack_coast)
+_C_LD, _C_LQ, _C_PHI, _C_LDQ, _C_J, _C_B, _C_NP, _C_UMAX = range(8)
+
+
+@dataclass(frozen=True)
+class InverterSettings:
+    """Timing and protection of the simulated inverter (SI)."""
+
+    Ts: float = 1.0e-3                # control period: one feedback sample per Ts [s]
+    pwm_period: float = 1.0e-4        # PWM update interval, 10 kHz switching [s]
+    watchdog_timeout: float = 5.0e-3  # ENABLED with no valid command this long -> FAULT [s]
+    i_trip: float = 15.0              # |i_dq| above this -> overcurrent FAULT [A]
+
+    def validate(self, prefix: str = '') -> None:
+        check_number(f'{prefix}control_period', self.Ts, minimum=0.0, strict=True)
+        check_number(f'{prefix}pwm_period', self.pwm_period, minimum=0.0, strict=True)
+        check_number(f'{prefix}watchdog_timeout', self.watchdog_timeout, minimum=0.0,
+                     strict=True)
+        check_number(f'{prefix}i_trip', self.i_trip, minimum=0.0, strict=True)
+        n = self.Ts / self.pwm_period
+        if abs(n - round(n)) > 1e-6 * n:
+            raise ConfigError(f'{prefix}pwm_period', f'must divide the control period '
+                                                     f'({self.Ts:g} s / {self.pwm_period:g} s = {n:g})')
+        if self.watchdog_timeout < self.Ts:
+            raise ConfigError(f'{prefix}watchdog_timeout', f'must be at least one control period '
+                                                           f'({self.Ts:g} s), got {self.watchdog_timeout:g}')
+
+    @property
+    def pieces(self) -> int:
+        """PWM updates per control period."""
+        return int(round(self.Ts / self.pwm_period))
+
+
+class InverterSample(NamedTuple):
+    """What the inverter measures at t_k = k Ts (SI), and its state then."""
+
+    k: int
+    t: float
+    omega: float
+    theta: float
+    i_d: float
+    i_q: float
+    u_dc: float
+    state: str
+    faults: frozenset
+
+
+def pack_coast(motor: MotorParams, limits: DriveLimits) -> np.ndarray:
+    """Parameter vector of ``coast_step``: the machine with its gates off."""
+    return np.array([motor.L_d, motor.L_q, motor.Phi, motor.L_d - motor.L_q, motor.J,
+                     motor.B, float(motor.n_p), limits.u_max], dtype=np.float64)
+
+
+@njit
+def coast_step(x, q, T_L, h):
+    """Advance ``x = [i_d, i_q, omega, theta]`` by ``h`` s with the gates off.
+
+    The diodes put the DC link against the current: each axis current falls
+    linearly towards zero at the rate u_max/L (R_s and the back-EMF are small
+    beside u_max and are neglected here; the decay lasts a fraction of a PWM
+    period). The rotor follows eq. (2) with the torque of eq. (3) of the decaying
+    currents, J domega/dt = T_e - T_L - B omega, integrated with the trapezoidal
+    rule (exact for the linear decay, implicit in the friction term). Valid while
+    the back-EMF n_p omega Phi stays below u_max; above it a real inverter would
+    regenerate through its diodes, which is not modelled.
+    """
+    i_d0, i_q0, w0 = x[0], x[1], x[2]
+    mag = math.sqrt(i_d0 * i_d0 + i_q0 * i_q0)
+    i_d1, i_q1 = 0.0, 0.0
+    if mag > 0.0:
+        f_d = 1.0 - q[_C_UMAX] * h / (mag * q[_C_LD])
+        f_q = 1.0 - q[_C_UMAX] * h / (mag * q[_C_LQ])
+        i_d1 = i_d0 * f_d if f_d > 0.0 else 0.0
+        i_q1 = i_q0 * f_q if f_q > 0.0 else 0.0
+    n_p = q[_C_NP]
+    T0 = n_p * (q[_C_PHI] * i_q0 + q[_C_LDQ] * i_d0 * i_q0)
+    T1 = n_p * (q[_C_PHI] * i_q1 + q[_C_LDQ] * i_d1 * i_q1)
+    a = q[_C_B] * h / (2.0 * q[_C_J])
+    w1 = (w0 * (1.0 - a) + h * (0.5 * (T0 + T1) - T_L) / q[_C_J]) / (1.0 + a)
+    th = x[3] + 0.5 * h * (w0 + w1)
+    th -= TWO_PI * math.floor(th / TWO_PI)
+    if th >= TWO_PI:
+        th = 0.0
+    x[0] = i_d1
+    x[1] = i_q1
+    x[2] = w1
+    x[3] = th
+
+
+class Inverter:
+    """The simulated inverter (module docstring): commands in, samples out.
+
+    ``motor`` is the *true* plant (possibly scaled, e.g. ``Phi`` x 1.3); the
+    controller keeps its nominal model. ``load_torque`` [N m] is read at every PWM
+    piece, so a change takes effect from the next piece.
+    """
+
+    def __init__(self, motor: MotorParams, limits: DriveLimits, settings: InverterSettings):
+        settings.validate()
+        self.settings = settings
+        self.limits = limits
+        self.load_torque = 0.0
+        self.set_motor(motor)
+        self.x = np.zeros(4, dtype=np.float64)
+        self.k = 0
+        self.state = DISABLED
+        self.faults: set[str] = set()
+        self.u = (0.0, 0.0)               # command held by the PWM
+        self.u_applied = (0.0, 0.0)       # after the circular limit, last piece (diagnostics)
+        self._acknowledged = False        # a disable seen since the fault latched
+        self._pending: list[tuple[int, float, float, bool]] = []   # (piece, u_d, u_q, enable)
+        self._last_command_t = 0.0        # simulated time of the last valid command [s]
+        self.commands = 0                 # valid commands taken
+        self.trips = 0                    # faults latched
+
+    # -- configuration ---------------------------------------------------------------
+    def set_motor(self, motor: MotorParams) -> None:
+        """Change the true plant (parameter-variation experiments); state is kept."""
+        self.motor = motor
+        self.p = pack_plant(motor, self.limits)
+        self.q = pack_coast(motor, self.limits)
+
+    @property
+    def t(self) -> float:
+        """Time of the current sample t_k = k Ts [s]."""
+        return self.k * self.settings.Ts
+
+    @property
+    def gates_on(self) -> bool:
+        return self.state == ENABLED
+
+    # -- the two operations ----------------------------------------------------------
+    def command(self, u_d: float, u_q: float, enable: bool, at: float = 0.0) -> None:
+        """A valid command that arrived ``at`` seconds after t_k (0 in lockstep).
+
+        It takes effect at the first PWM update at or after ``at``; one arriving
+        after the last update of this period takes effect at the next period's start.
+        """
+        s = self.settings
+        piece = max(0, int(math.ceil(at / s.pwm_period - 1e-9)))
+        self._last_command_t = self.t + max(at, 0.0)
+        self.commands += 1
+        self._pending.append((piece, float(u_d), float(u_q), bool(enable)))
+
+    def advance(self) -> None:
+        """Integrate one control period [t_k, t_k + Ts); then k -> k + 1."""
+        s = self.settings
+        n = s.pieces
+        self._pending.sort(key=lambda c: c[0])
+        h = s.pwm_period
+        for j in range(n):
+            while self._pending and self._pending[0][0] <= j:
+                _, u_d, u_q, enable = self._pending.pop(0)
+                self._take(u_d, u_q, enable)
+            if self.state == ENABLED:
+                self.u_applied = pmsm_step(self.x, self.p, self.u[0], self.u[1],
+                                           self.load_torque, h)
+                if math.hypot(self.x[I_D], self.x[I_Q]) > s.i_trip:
+                    self._trip(OVERCURRENT)
+            else:
+                self.u_applied = (0.0, 0.0)
+                coast_step(self.x, self.q, self.load_torque, h)
+        # commands that landed after the last PWM update of this period: next period
+        self._pending = [(j - n, u_d, u_q, e) for j, u_d, u_q, e in self._pending]
+        self.k += 1
+        if self.state == ENABLED and \
+                self.t - self._last_command_t > s.watchdog_timeout * (1.0 + 1e-9):
+            self._trip(COMMAND_TIMEOUT)
+
+    def sample(self) -> InverterSample:
+        """The measurement at t_k (what the feedback frames carry)."""
+        x = self.x
+        return InverterSample(self.k, self.t, float(x[OMEGA]), float(x[THETA]),
+                              float(x[I_D]), float(x[I_Q]), self.limits.V_dc,
+                              self.state, frozenset(self.faults))
+
+    def reset(self, omega: float = 0.0) -> None:
+        """Back to rest (or spinning at ``omega``), disabled, no faults, k = 0."""
+        self.x[:] = (0.0, 0.0, omega, 0.0)
+        self.k = 0
+        self.state = DISABLED
+        self.faults.clear()
+        self.u = (0.0, 0.0)
+        self._pending.clear()
+        self._acknowledged = False
+
+    # -- the state machine -------------------------------------------------------------
+    def _take(self, u_d: float, u_q: float, enable: bool) -> None:
+        if not enable:
+            if self.state == FAULT:
+                self._acknowledged = True
+            else:
+                self.state = DISABLED
+            self.u = (0.0, 0.0)
+            return
+        if self.state == FAULT:
+            if not self._acknowledged:
+                return                      # latched until a disable/enable cycle
+            self.faults.clear()
+            self._acknowledged = False
+        self.state = ENABLED
+        self.u = (u_d, u_q)
+
+    def _trip(self, fault: str) -> None:
+        self.state = FAULT
+        self.faults.add(fault)
+        self._acknowledged = False
+        self.u = (0.0, 0.0)
+        self.trips += 1

@@ -1,0 +1,257 @@
+"""The simulated inverter (model/inverter.py) and its clocks (model/sim_loop.py)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pmsm_control.config_errors import ConfigError
+from pmsm_control.model.inverter import (COMMAND_TIMEOUT, DISABLED, ENABLED, FAULT,
+                                         OVERCURRENT, Inverter, InverterSettings,
+                                         coast_step, pack_coast)
+from pmsm_control.model.params import DriveLimits, MotorParams
+from pmsm_control.model.pmsm import pack_plant, pmsm_step
+from pmsm_control.model.sim_loop import LockstepLoop, RealtimeLoop, ReceivedCommand
+
+MOTOR, LIMITS = MotorParams(), DriveLimits()
+TS = 1e-3
+
+
+def make(**kw) -> Inverter:
+    return Inverter(MOTOR, LIMITS, InverterSettings(**kw))
+
+
+def run_enabled(inv: Inverter, u_d: float, u_q: float, periods: int) -> None:
+    for _ in range(periods):
+        inv.command(u_d, u_q, True)
+        inv.advance()
+
+
+# -- plant stepping ---------------------------------------------------------------------
+def test_command_at_sample_holds_over_period_like_the_offline_plant():
+    inv = make(i_trip=1e3)
+    inv.load_torque = 0.5
+    x = np.zeros(4)
+    p = pack_plant(MOTOR, LIMITS)
+    for k in range(50):
+        u = (-3.0, 40.0 + k)
+        inv.command(*u, True)
+        inv.advance()
+        pmsm_step(x, p, u[0], u[1], 0.5, TS)       # the offline simulator's one call
+        assert inv.k == k + 1
+    np.testing.assert_allclose(inv.x, x, rtol=1e-12, atol=1e-12)
+    assert inv.x[2] > 0.0                            # it did accelerate
+
+
+def test_late_command_takes_effect_at_next_pwm_update():
+    inv = make(i_trip=1e3)
+    run_enabled(inv, 0.0, 30.0, 5)
+    x = inv.x.copy()
+    inv.command(0.0, 60.0, True, at=0.35e-3)        # -> PWM update at 0.4 ms
+    inv.advance()
+    p = pack_plant(MOTOR, LIMITS)
+    pmsm_step(x, p, 0.0, 30.0, 0.0, 0.4e-3)
+    pmsm_step(x, p, 0.0, 60.0, 0.0, 0.6e-3)
+    np.testing.assert_allclose(inv.x, x, rtol=1e-10, atol=1e-12)
+
+
+def test_command_after_last_pwm_update_applies_from_next_period():
+    inv = make(i_trip=1e3)
+    run_enabled(inv, 0.0, 30.0, 3)
+    inv.command(0.0, 90.0, True, at=0.95e-3)        # after the update at 0.9 ms
+    before = inv.x.copy()
+    inv.advance()
+    assert inv.u == (0.0, 30.0)                      # the whole period on the old command
+    ref = before.copy()
+    pmsm_step(ref, pack_plant(MOTOR, LIMITS), 0.0, 30.0, 0.0, TS)
+    np.testing.assert_allclose(inv.x, ref, rtol=1e-10, atol=1e-12)
+    inv.advance()                                    # no new command: it applies now
+    assert inv.u == (0.0, 90.0) and inv.state == ENABLED
+
+
+def test_plant_variation_changes_the_true_plant_only():
+    a, b = make(i_trip=1e3), make(i_trip=1e3)
+    b.set_motor(MOTOR.scaled(Phi=1.3))
+    run_enabled(a, 0.0, 50.0, 20)
+    run_enabled(b, 0.0, 50.0, 20)
+    assert b.x[1] != pytest.approx(a.x[1], rel=1e-3)   # more back-EMF, other current
+
+
+# -- watchdog --------------------------------------------------------------------------
+def test_disabled_drive_needs_no_commands():
+    inv = make(watchdog_timeout=3e-3)
+    for _ in range(20):
+        inv.advance()
+    assert inv.state == DISABLED and not inv.faults
+
+
+def test_watchdog_turns_power_stage_off_currents_decay_speed_coasts():
+    inv = make(watchdog_timeout=3e-3, i_trip=1e3)
+    inv.load_torque = 2.0
+    run_enabled(inv, 0.0, 60.0, 300)
+    assert inv.state == ENABLED and abs(inv.x[1]) > 1.0
+    speeds = []
+    # the last command came at t_299; at t_302 it is 3 ms old: still within the timeout
+    for _ in range(2):
+        inv.advance()
+    assert inv.state == ENABLED
+    inv.advance()                                    # at t_303 it is 4 ms old
+    assert inv.state == FAULT and inv.faults == {COMMAND_TIMEOUT}
+    for _ in range(5):
+        inv.advance()
+        speeds.append(inv.x[2])
+    assert inv.x[0] == 0.0 and inv.x[1] == 0.0      # gates off: no current left
+    assert 0.0 < speeds[-1] < speeds[0]              # coasting down under T_L and friction
+    decel = (speeds[0] - speeds[-1]) / 4e-3
+    assert decel == pytest.approx((2.0 + MOTOR.B * speeds[0]) / MOTOR.J, rel=0.01)
+
+
+def test_latched_fault_needs_disable_then_enable():
+    inv = make(watchdog_timeout=2e-3)
+    run_enabled(inv, 0.0, 20.0, 5)
+    for _ in range(4):
+        inv.advance()
+    assert inv.state == FAULT
+    run_enabled(inv, 0.0, 20.0, 3)                   # enable alone does not clear
+    assert inv.state == FAULT and inv.x[1] == 0.0
+    inv.command(0.0, 0.0, False)
+    inv.advance()
+    assert inv.state == FAULT                        # acknowledged, still off
+    inv.command(0.0, 20.0, True)
+    inv.advance()
+    assert inv.state == ENABLED and not inv.faults and inv.x[1] != 0.0
+
+
+# -- current trip ----------------------------------------------------------------------
+def test_overcurrent_trips_and_latches():
+    inv = make(i_trip=5.0)
+    inv.command(0.0, 150.0, True)                    # standstill: ~45 A/ms into 3.3 mH
+    inv.advance()
+    assert inv.state == FAULT and inv.faults == {OVERCURRENT}
+    # gates off at the first PWM piece above 5 A: the current never got far past it
+    assert math.hypot(inv.x[0], inv.x[1]) < 5.0
+    inv.command(0.0, 150.0, True)
+    inv.advance()
+    assert inv.state == FAULT
+    assert inv.sample().state == FAULT and OVERCURRENT in inv.sample().faults
+
+
+def test_coast_currents_reach_zero_in_L_i_over_umax():
+    q = pack_coast(MOTOR, LIMITS)
+    x = np.array([0.0, 10.0, 50.0, 1.0])
+    t_zero = MOTOR.L_q * 10.0 / LIMITS.u_max          # ~0.19 ms
+    coast_step(x, q, 0.0, 0.5 * t_zero)
+    assert x[1] == pytest.approx(5.0, rel=1e-9)
+    coast_step(x, q, 0.0, t_zero)
+    assert x[1] == 0.0
+
+
+def test_coast_mechanics_match_eq_2_without_current():
+    q = pack_coast(MOTOR, LIMITS)
+    x = np.array([0.0, 0.0, 50.0, 0.0])
+    T_L, h, n = 1.0, 1e-4, 1000
+    for _ in range(n):
+        coast_step(x, q, T_L, h)
+    tau = MOTOR.J / MOTOR.B
+    w_inf = -T_L / MOTOR.B
+    exact = w_inf + (50.0 - w_inf) * math.exp(-n * h / tau)
+    assert x[2] == pytest.approx(exact, rel=1e-6)
+
+
+@pytest.mark.parametrize('kw, key', [
+    ({'pwm_period': 3e-4}, 'pwm_period'),
+    ({'watchdog_timeout': 5e-4}, 'watchdog_timeout'),
+    ({'i_trip': -1.0}, 'i_trip'),
+    ({'Ts': 0.0}, 'control_period'),
+])
+def test_bad_settings_name_the_key(kw, key):
+    with pytest.raises(ConfigError) as err:
+        make(**kw)
+    assert err.value.key == key
+
+
+# -- lockstep --------------------------------------------------------------------------
+class Bus:
+    """A test double for the CAN side: records samples, plays scripted answers."""
+
+    def __init__(self, answer=True):
+        self.sent = []
+        self.queue = []
+        self.answer = answer
+        self.t = 0.0
+
+    def now(self):
+        return self.t
+
+    def send(self, sample):
+        self.sent.append(sample)
+        if self.answer:
+            self.queue.append(ReceivedCommand(sample.k % 256, 0.0, 8.0, True, self.t))
+
+    def receive(self, timeout):
+        if self.queue:
+            return self.queue.pop(0)
+        self.t += timeout
+        return None
+
+
+def test_lockstep_advances_one_period_per_answer():
+    bus = Bus()
+    inv = make()
+    loop = LockstepLoop(inv, bus.send, bus.receive, now=bus.now)
+    for _ in range(10):
+        assert loop.period()
+    assert inv.k == 10 and [s.k for s in bus.sent] == list(range(10))
+    assert loop.resends == 0 and loop.unanswered == 0 and inv.state == ENABLED
+
+
+def test_lockstep_ignores_stale_answers_but_not_a_disable():
+    bus = Bus(answer=False)
+    inv = make()
+    loop = LockstepLoop(inv, bus.send, bus.receive, now=bus.now)
+    bus.queue = [ReceivedCommand(0, 0.0, 8.0, True, 0.0)]
+    loop.period()                                    # k = 0 answered
+    bus.queue = [ReceivedCommand(0, 0.0, 9.0, True, 0.0),      # answers the old sample
+                 ReceivedCommand(7, 0.0, 0.0, False, 0.0),      # a bridge's disable frame
+                 ReceivedCommand(1, 0.0, 8.0, True, 0.0)]
+    loop.period()
+    assert loop.stale == 2 and inv.k == 2
+    assert inv.state == ENABLED and inv.u == (0.0, 8.0)   # disable, then enable again
+
+
+def test_lockstep_resends_a_lost_sample_then_goes_on_without_answer():
+    bus = Bus(answer=False)
+    inv = make()
+    loop = LockstepLoop(inv, bus.send, bus.receive, resend_timeout=0.05, max_resends=3,
+                        now=bus.now)
+    loop.period()
+    assert [s.k for s in bus.sent] == [0, 0, 0, 0]   # first send + 3 resends
+    assert loop.resends == 3 and loop.unanswered == 1 and inv.k == 1
+
+
+def test_lockstep_stops_when_asked():
+    bus = Bus(answer=False)
+    loop = LockstepLoop(make(), bus.send, bus.receive, now=bus.now)
+    assert loop.period(should_stop=lambda: True) is False
+
+
+# -- real time -------------------------------------------------------------------------
+def test_realtime_applies_commands_with_their_arrival_offset_and_counts_overruns():
+    bus = Bus(answer=False)
+    inv = make()
+    loop = RealtimeLoop(inv, bus.send, bus.receive, now=bus.now)
+    loop.start()
+    bus.queue = [ReceivedCommand(0, 0.0, 8.0, True, 0.25e-3)]
+    bus.t = 0.25e-3
+    loop.period()                                    # command at 0.25 ms -> from 0.3 ms
+    assert inv.k == 1 and loop.missed == 0 and inv.state == ENABLED
+    assert loop.latencies == [pytest.approx(0.25e-3)]
+    ref = np.zeros(4)
+    p = pack_plant(MOTOR, LIMITS)
+    pmsm_step(ref, p, 0.0, 0.0, 0.0, 0.3e-3)
+    pmsm_step(ref, p, 0.0, 8.0, 0.0, 0.7e-3)
+    np.testing.assert_allclose(inv.x, ref, rtol=1e-10, atol=1e-12)
+    bus.t += 2.5e-3             # descheduled: wakes 1.5 ms after the deadline at 2 ms
+    loop.period()
+    assert loop.missed == 1 and inv.k == 3 and bus.sent[-1].k == 3
