@@ -142,3 +142,16 @@ def test_bad_arrays_raise():
         compute_metrics([0, 1], [0, 1], [0], [0, 0])
     with pytest.raises(ValueError, match='increasing'):
         compute_metrics([0, 0], [0, 0], [0, 0], [0, 0])
+
+
+def test_fluctuation_is_measured_from_the_speed_before_the_event():
+    # a controller with a steady offset of -8 r/min before load down: the load
+    # removal lifts the speed by +10 r/min; the fluctuation is +10, not -8.
+    t = np.arange(0.0, 2.0, 1e-3)
+    ref = np.full_like(t, rpm_to_rad_s(600))
+    tl = np.where(t < 1.0, 1.5, 0.5)
+    rpm = 592.0 + np.where(t < 1.05, ramp(t, 1.0, 1.05, 0, 10), ramp(t, 1.05, 1.3, 10, 4))
+    m = compute_metrics(t, ref, rpm_to_rad_s(rpm), tl)
+    assert m['load_down_rise_rpm'] == pytest.approx(10.0, abs=1e-6)
+    # into the 6 r/min band at 594 r/min on the way up (1.0 + 0.05 * 2/10 s), then stays
+    assert m['load_down_recovery_s'] == pytest.approx(0.01, abs=2e-3)

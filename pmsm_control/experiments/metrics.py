@@ -35,9 +35,13 @@ Metrics (r/min for speeds, s for times; None where it does not apply)
         paper's "control precision +/-x r/min"); without a setpoint step, over the
         last min(1 s, half) of the first segment.
     load_up_drop_rpm / load_down_rise_rpm
-        the paper's "speed fluctuation": the signed extreme deviation omega - omega*
+        the paper's "speed fluctuation": the signed extreme deviation of the speed
         (the one of largest magnitude) in the segment after load up / load down,
-        e.g. -20 and +13 r/min.
+        e.g. -20 and +13 r/min, measured from the speed just before the event (its
+        mean over the ``pre_s`` = 50 ms before it). For a controller that tracks
+        without offset this is the deviation from the setpoint; for one with a
+        steady offset (BNTSMC without observer) it is still the change the load
+        caused, not the offset.
     load_up_recovery_s / load_down_recovery_s
         the paper's "adjustment time": time from the load event until the speed is
         in band and stays there for the rest of the segment (0 if it never leaves
@@ -60,6 +64,7 @@ BAND_REL = 0.01
 REF_TOL = 0.1        # rad/s
 LOAD_TOL = 0.05      # N m
 MERGE_S = 5e-3       # s
+PRE_S = 0.05         # s
 STEADY_WINDOW_S = 1.0
 
 
@@ -172,10 +177,12 @@ def step_metrics(t, ref, w, ev: Event, band_abs_rpm=BAND_ABS_RPM, band_rel=BAND_
 
 def load_metrics(t, ref, w, ev: Event, band_abs_rpm=BAND_ABS_RPM, band_rel=BAND_REL):
     """(signed extreme deviation [r/min], recovery time [s] or None) after a load change."""
-    err = w[ev.i:ev.end] - ref[ev.i:ev.end]
-    k = int(np.argmax(np.abs(err)))
+    pre = slice(int(np.searchsorted(t, t[ev.i] - PRE_S)), ev.i)
+    before = float(np.mean(w[pre])) if ev.i > 0 else float(w[0])
+    dev = w[ev.i:ev.end] - before
+    k = int(np.argmax(np.abs(dev)))
     band = band_rad_s(float(ref[ev.i]), band_abs_rpm, band_rel)
-    return float(err[k]) * RPM_PER_RAD_S, _settle_time(t, w - ref, band, ev.i, ev.end)
+    return float(dev[k]) * RPM_PER_RAD_S, _settle_time(t, w - ref, band, ev.i, ev.end)
 
 
 def _largest(events: list[Event], kind: str) -> Event | None:
