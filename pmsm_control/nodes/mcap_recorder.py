@@ -1,0 +1,282 @@
+"""mcap_recorder: record topics into a rosbag2-layout MCAP bag (docs/mcap.md).
+
+Wiring: for each topic in ``topics`` the node waits for a publisher to appear in the
+graph, takes its type and RIHS01 type hash from ``get_publishers_info_by_topic``,
+subscribes *raw* (serialized CDR bytes, no deserialization cost) with a QoS that
+matches every publisher (reliable if all offer reliable, as rosbag2 adapts it) and a
+deep keep-last queue, and hands each message to a writer thread. The executor thread
+only enqueues; the writer thread owns the BagWriter (logs/writer.py), closes a chunk
+at least every ``chunk_interval`` s (so a SIGKILL loses at most that much) and splits
+files by size/duration. SIGINT, SIGTERM and node shutdown drain the queue and finish
+the file (summary, indexes, metadata.yaml).
+
+``mcap_recorder --recover PATH`` (no ROS needed) turns the unfinished files of a
+killed recording into finished ones (logs/recover.py).
+"""
+from __future__ import annotations
+
+import datetime
+import importlib
+import itertools
+import queue
+import signal
+import sys
+import threading
+import time
+
+from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError, check_number
+
+DEFAULT_TOPICS = ['/speed', '/d1_hat', '/iq', '/speed_ref', '/id', '/drive/state',
+                  '/drive/command', '/diagnostics', '/load_torque']
+_STOP = object()
+DRAIN_S = 0.5   # s, longest time spent taking already-delivered messages at shutdown
+
+
+def _message_class(type_name: str):
+    """The rosidl Python class of ``pkg/msg/Type``."""
+    package, _, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+def _offered(info) -> dict:
+    from pmsm_control.logs.writer import qos_entry
+    q = info.qos_profile
+    return qos_entry(history=q.history, depth=q.depth, reliability=q.reliability,
+                     durability=q.durability, deadline_ns=q.deadline.nanoseconds,
+                     lifespan_ns=q.lifespan.nanoseconds, liveliness=q.liveliness,
+                     liveliness_lease_duration_ns=q.liveliness_lease_duration.nanoseconds,
+                     avoid_ros_namespace_conventions=q.avoid_ros_namespace_conventions)
+
+
+def _make_node():
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from pmsm_control.logs.writer import COMPRESSION, BagWriter, TopicInfo
+
+    class McapRecorder(Node):
+        def __init__(self):
+            super().__init__('mcap_recorder')
+            stamp = datetime.datetime.now().strftime('%Y_%m_%d-%H_%M_%S')
+            # dynamic typing: `max_bag_duration:=10` (an integer) is as good as 10.0;
+            # check_number below does the validation with one clear message.
+            any_type = ParameterDescriptor(dynamic_typing=True, read_only=True)
+            p = {name: self.declare_parameter(name, default, any_type).value
+                 for name, default in (
+                ('topics', DEFAULT_TOPICS), ('output', f'pmsm_{stamp}'),
+                ('max_bag_size', 0), ('max_bag_duration', 0.0),
+                ('chunk_size', 768 * 1024), ('chunk_interval', 0.25),
+                ('compression', 'zstd'), ('qos_depth', 1000), ('discovery_period', 0.1))}
+            topics = p['topics']
+            if isinstance(topics, str):
+                topics = topics.split(',')
+            if not isinstance(topics, (list, tuple)) or \
+                    not all(isinstance(t, str) for t in topics):
+                raise ConfigError('topics', f'must be a list of topic names, got {topics!r}')
+            self.topics = [t if t.startswith('/') else '/' + t for t in map(str.strip, topics)
+                           if t]
+            for key in ('output', 'compression'):
+                if not isinstance(p[key], str):
+                    raise ConfigError(key, f'must be a string, got {p[key]!r}')
+            if not self.topics:
+                raise ConfigError('topics', 'must name at least one topic')
+            check_number('max_bag_size', p['max_bag_size'], minimum=0)
+            check_number('max_bag_duration', p['max_bag_duration'], minimum=0)
+            check_number('chunk_size', p['chunk_size'], minimum=1024)
+            self.chunk_interval = check_number('chunk_interval', p['chunk_interval'],
+                                               minimum=0.0, maximum=60.0, strict=True)
+            self.depth = int(check_number('qos_depth', p['qos_depth'], minimum=1))
+            period = check_number('discovery_period', p['discovery_period'], minimum=0.01)
+            if p['compression'] not in COMPRESSION:
+                raise ConfigError('compression', f"must be one of {sorted(COMPRESSION)}, "
+                                  f"got {p['compression']!r}")
+            if not p['output']:
+                raise ConfigError('output', 'must be a directory path')
+            try:
+                self.writer = BagWriter(p['output'], max_file_size=p['max_bag_size'],
+                                        max_file_duration=p['max_bag_duration'],
+                                        chunk_size=p['chunk_size'],
+                                        compression=p['compression'])
+            except FileExistsError:
+                raise ConfigError('output', f"{p['output']} exists already; "
+                                  'choose a new bag directory') from None
+            except OSError as exc:
+                raise ConfigError('output', f"cannot create {p['output']} "
+                                  f'({exc.strerror})') from None
+            self.queue: queue.SimpleQueue = queue.SimpleQueue()
+            self.received = 0   # written (writer thread)
+            self.taken = 0      # taken from DDS (executor thread)
+            self.error: str | None = None
+            self.subs = {}
+            self._reliable = {True: ReliabilityPolicy.RELIABLE,
+                              False: ReliabilityPolicy.BEST_EFFORT}
+            self._durable = {True: DurabilityPolicy.TRANSIENT_LOCAL,
+                             False: DurabilityPolicy.VOLATILE}
+            self._qos = lambda reliable, durable: QoSProfile(
+                history=HistoryPolicy.KEEP_LAST, depth=self.depth,
+                reliability=self._reliable[reliable], durability=self._durable[durable])
+            self._topic_info = TopicInfo
+            self.thread = threading.Thread(target=self._write_loop, name='mcap-writer',
+                                           daemon=True)
+            self.thread.start()
+            self.timer = self.create_timer(period, self._discover)
+            self.get_logger().info(f'recording {self.topics} into {self.writer.bag_dir}/')
+
+        def _discover(self) -> None:
+            for topic in self.topics:
+                if topic in self.subs:
+                    continue
+                infos = self.get_publishers_info_by_topic(topic)
+                if not infos:
+                    continue
+                types = sorted({i.topic_type for i in infos})
+                if len(types) > 1:
+                    self.get_logger().error(f'{topic}: publishers disagree on the type '
+                                            f'{types}; not recording it')
+                    self.subs[topic] = None
+                    continue
+                try:
+                    cls = _message_class(types[0])
+                    info = self._topic_info(topic, types[0], [_offered(i) for i in infos],
+                                            str(infos[0].topic_type_hash))
+                    from pmsm_control.logs.msgdefs import msg_definition
+                    info.definition = msg_definition(types[0])
+                except Exception as exc:  # noqa: BLE001 - unknown type: skip, say why
+                    self.get_logger().error(f'{topic}: cannot record type {types[0]} ({exc})')
+                    self.subs[topic] = None
+                    continue
+                reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                               for i in infos)
+                durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                              for i in infos)
+                self.queue.put(info)     # declared on the writer thread before any message
+                put = self.queue.put
+
+                # One-argument callback: rclpy's EventsExecutor cannot pass message info
+                # (SystemError in 7.1.6), so the log time is taken here, as rosbag2 takes
+                # node->now() in its callback; publish time = log time.
+                clock, seq = time.time_ns, itertools.count(1)
+
+                def on_message(data, topic=topic, clock=clock, seq=seq):
+                    put((topic, clock(), next(seq), data))
+                    self.taken += 1
+                self.subs[topic] = self.create_subscription(
+                    cls, topic, on_message, self._qos(reliable, durable), raw=True)
+                self.get_logger().info(f'{topic}: recording {types[0]} '
+                                       f"({'reliable' if reliable else 'best effort'})")
+            if all(t in self.subs for t in self.topics):
+                self.timer.cancel()   # every topic found: stop polling the graph
+
+        def _write_loop(self) -> None:
+            """Writer thread: the only user of self.writer."""
+            w, q, get = self.writer, self.queue, self.queue.get
+            next_flush = time.monotonic() + self.chunk_interval
+            try:
+                while True:
+                    try:
+                        item = get(timeout=max(0.0, next_flush - time.monotonic()))
+                    except queue.Empty:
+                        item = None
+                    while item is not None:
+                        if item is _STOP:
+                            return
+                        if isinstance(item, tuple):
+                            w.write(item[0], item[1], item[3], item[1], item[2])
+                            self.received += 1
+                        else:
+                            w.add_topic(item)
+                        try:
+                            item = q.get_nowait()
+                        except queue.Empty:
+                            item = None
+                    if time.monotonic() >= next_flush:
+                        w.flush()     # a complete chunk on disk at least every interval
+                        next_flush = time.monotonic() + self.chunk_interval
+            except Exception as exc:  # noqa: BLE001 - e.g. disk full: stop, say why
+                self.error = f'writing {w.bag_dir} failed: {exc}'
+
+        def finish(self) -> None:
+            """Stop receiving, write what is queued, finish the file."""
+            for sub in self.subs.values():
+                if sub is not None:
+                    self.destroy_subscription(sub)
+            self.queue.put(_STOP)
+            self.thread.join()
+            if self.error is not None:
+                self.get_logger().error(self.error)
+                return
+            # Anything enqueued after _STOP (a callback already running) is still written.
+            while True:
+                try:
+                    item = self.queue.get_nowait()
+                except queue.Empty:
+                    break
+                if isinstance(item, tuple) and self.error is None:
+                    self.writer.write(item[0], item[1], item[3], item[1], item[2])
+                    self.received += 1
+            self.writer.close()
+            counts = ', '.join(f'{t} {n}' for t, n in self.writer.counts.items())
+            self.get_logger().info(
+                f'finished {self.writer.bag_dir}/ ({len(self.writer.files)} file(s), '
+                f'{self.received} messages: {counts or "none"})')
+
+    return McapRecorder
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv if argv is None else argv
+    if '--recover' in argv[1:]:
+        from pmsm_control.logs.recover import main as recover_main
+        return recover_main(argv[1:])
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    # Signals are handled here, not by rclpy, so that SIGINT and SIGTERM both end in
+    # the same orderly finish (drain the queue, write the summary) on the main thread.
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        node = _make_node()()
+    except ConfigError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return EXIT_BAD_INPUT
+    try:
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
+    except ImportError:
+        executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    # The executor runs on the main thread in short slices so that the Python signal
+    # handlers above run within 0.1 s (EventsExecutor is the faster of rclpy's
+    # executors; it does not run timers when spun from a second thread).
+    try:
+        while not stop.is_set() and node.error is None and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        # Take what DDS has already delivered before unsubscribing: spin on until no
+        # message arrived for 0.1 s (at most DRAIN_S).
+        deadline, last = time.monotonic() + DRAIN_S, -1
+        while time.monotonic() < deadline and node.taken != last and rclpy.ok():
+            last = node.taken
+            end = time.monotonic() + 0.1
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.02)
+    except (ExternalShutdownException, KeyboardInterrupt):
+        pass   # the context was shut down (node shutdown): finish all the same
+    executor.shutdown(timeout_sec=2.0)
+    node.finish()
+    error = node.error
+    node.destroy_node()
+    rclpy.try_shutdown()
+    if error:
+        print(f'error: {error}', file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
