@@ -53,9 +53,16 @@ class BNTSMCFTDO(Controller):
         return pack_law(gains['bntsmc'], motor, limits, Ts) + list(gains['ftdo'].injection_gains())
 
     def initial_state(self, meas: Measurement | None) -> np.ndarray:
-        """Start without a kick: z0 = measured omega, z1 = the known friction part of d1."""
+        """Start without a kick from the measured state, taken as an equilibrium.
+
+        z0 = omega (no speed-estimate error), z1 = -n_p Phi i_q / J (x1' = 0: the
+        present torque balances the load, so x2* = x2 and e2 = 0), z2 = 0. From
+        rest at power-on this is z = 0; if the machine was accelerating, the
+        observer corrects the prior within its convergence time.
+        """
         x = np.zeros(self.state_size)
-        if meas is not None and math.isfinite(meas.omega):
+        if meas is not None and math.isfinite(meas.omega) and math.isfinite(meas.i_q):
+            m = self.motor
             x[Z0] = meas.omega
-            x[Z1] = -self.motor.B * meas.omega / self.motor.J
+            x[Z1] = -m.n_p * m.Phi * meas.i_q / m.J
         return x
