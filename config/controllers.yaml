@@ -26,3 +26,36 @@ ftdo:
   lambda1: 50.0
   lambda2: 50.0
   L1: 20.0             # Lipschitz constant of d(d1)/dt
+
+# --- baselines (docs/baselines.md: sources, unit reading, tuning procedure) -----------
+# PI cascade, Fig. 1: speed PI every speed_period -> i_q*, current PIs every Ts.
+# The paper's speed gains Kp = 0.04, Ki = 0.5 are per r/min (docs/baselines.md),
+# stored here in SI: 0.04 * 60/(2 pi), 0.5 * 60/(2 pi).
+pi:
+  speed_kp: 0.3819719      # A/(rad/s)
+  speed_ki: 4.7746483      # A/(rad/s)/s
+  speed_period: 0.01       # s, positive multiple of the control period (paper: 10 ms)
+  current_kp: 9.0          # V/A, both current PIs (paper)
+  current_ki: 100.0        # V/(A s), both current PIs (paper)
+  decoupling: true         # dq decoupling + back-EMF feedforward in the current PIs
+
+# BC+NDO: backstepping (Zhou & Wang 2002) in the paper's x1, x2 with Chen's NDO (2004).
+bc_ndo:
+  c1: 500.0                # 1/s, speed error (as the paper's c1)
+  c2: 1200.0               # 1/s, error of x2 = n_p Phi i_q / J (as the paper's k2)
+  c3: 1800.0               # 1/s, d-axis current error (as the paper's k4)
+  l: 12.0                  # 1/s, load NDO bandwidth, matched to the FTDO's convergence
+  l2: 100.0                # 1/s, q-axis NDO bandwidth (electrical model error: flux, L, R)
+
+# NTSMC+DO: Feng-Yu-Man NTSM speed loop -> i_q*, NDO feedforward, PI current loops.
+ntsmc_do:
+  beta: 300.0              # surface s = int e1 + e1^(p/q)/beta, (rad/s)^(p/q) per rad
+  p: 7                     # odd, 1 < p/q < 2
+  q: 5                     # odd
+  eta: 1200.0              # rad/s^2, switching gain >= largest d1 step (3 N m / J)
+  phi: 0.02                # rad, boundary layer of sat(s/phi); 0 = sgn(s)
+  l: 12.0                  # 1/s, observer bandwidth, matched to the FTDO's convergence
+  speed_period: 1.0e-3     # s, speed-loop period, positive multiple of Ts
+  current_kp: 9.0          # V/A, current PIs (as the PI cascade)
+  current_ki: 100.0        # V/(A s)
+  decoupling: true         # dq decoupling feedforward in the current PIs
