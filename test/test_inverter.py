@@ -216,8 +216,21 @@ def test_lockstep_ignores_stale_answers_but_not_a_disable():
                  ReceivedCommand(7, 0.0, 0.0, False, 0.0),      # a bridge's disable frame
                  ReceivedCommand(1, 0.0, 8.0, True, 0.0)]
     loop.period()
-    assert loop.stale == 2 and inv.k == 2
+    assert loop.stale == 1 and inv.k == 2
     assert inv.state == ENABLED and inv.u == (0.0, 8.0)   # disable, then enable again
+
+
+def test_lockstep_disable_answering_the_sample_is_not_the_answer():
+    bus = Bus(answer=False)
+    inv = make()
+    loop = LockstepLoop(inv, bus.send, bus.receive, now=bus.now)
+    bus.queue = [ReceivedCommand(0, 0.0, 0.0, False, 0.0),   # bridge hold frame, answers 0
+                 ReceivedCommand(0, 0.0, 8.0, True, 0.0)]    # the controller's answer
+    loop.period()
+    assert inv.k == 1 and loop.resends == 0 and inv.state == ENABLED and inv.u == (0.0, 8.0)
+    bus.queue = [ReceivedCommand(1, 0.0, 0.0, False, 0.0)]   # only a disable: no answer
+    loop.period()
+    assert inv.k == 2 and loop.unanswered == 1 and inv.state == DISABLED
 
 
 def test_lockstep_resends_a_lost_sample_then_goes_on_without_answer():

@@ -157,6 +157,7 @@ class Inverter:
         self.faults: set[str] = set()
         self.u = (0.0, 0.0)               # command held by the PWM
         self.u_applied = (0.0, 0.0)       # after the circular limit, last piece (diagnostics)
+        self.load_applied = 0.0           # T_L of the last piece [N m] (diagnostics)
         self._acknowledged = False        # a disable seen since the fault latched
         self._pending: list[tuple[int, float, float, bool]] = []   # (piece, u_d, u_q, enable)
         self._last_command_t = 0.0        # simulated time of the last valid command [s]
@@ -192,6 +193,12 @@ class Inverter:
         self.commands += 1
         self._pending.append((piece, float(u_d), float(u_q), bool(enable)))
 
+    def command_now(self, u_d: float, u_q: float, enable: bool) -> None:
+        """Take a command at once, between periods (a disable while the clock is held)."""
+        self.commands += 1
+        self._last_command_t = self.t
+        self._take(float(u_d), float(u_q), bool(enable))
+
     def advance(self) -> None:
         """Integrate one control period [t_k, t_k + Ts); then k -> k + 1."""
         s = self.settings
@@ -202,6 +209,7 @@ class Inverter:
             while self._pending and self._pending[0][0] <= j:
                 _, u_d, u_q, enable = self._pending.pop(0)
                 self._take(u_d, u_q, enable)
+            self.load_applied = self.load_torque
             if self.state == ENABLED:
                 self.u_applied = pmsm_step(self.x, self.p, self.u[0], self.u[1],
                                            self.load_torque, h)

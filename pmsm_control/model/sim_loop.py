@@ -20,9 +20,12 @@ feedback to receiving the command that answers it.
 
 Lockstep (``LockstepLoop``): one period per command, as fast as the loop allows,
 deterministic. It sends sample k and waits for the command answering k (``answers
-== k mod 256``); that command holds over the whole period (arrival offset 0, the
-offline simulator's timing) and the period is integrated. Commands answering an
-older sample are ignored, except a disable (enable = 0), which always acts. If no
+== k mod 256``, enable = 1); that command holds over the whole period (arrival
+offset 0, the offline simulator's timing) and the period is integrated. Commands
+answering an older sample are ignored. A disable (enable = 0) always acts at once
+but is never taken as the answer: the bridge's own watchdog sends disable frames
+(carrying the newest sample's counter) whenever it holds the drive, and one such
+frame in flight at the start must not stand in for the controller's answer. If no
 answer comes within ``resend_timeout`` the same sample is sent again (a frame may
 have been lost), up to ``max_resends`` times; then the period is integrated
 without a new command (the inverter holds the last one, and its watchdog counts
@@ -105,13 +108,14 @@ class LockstepLoop(_Loop):
             remaining = deadline - self.now()
             cmd = self._receive(remaining) if remaining > 0 else None
             if cmd is not None:
+                if not cmd.enable:            # a disable acts, but answers nothing
+                    self.inverter.command(0.0, 0.0, False, at=0.0)
+                    continue
                 if cmd.answers == want:
                     self._latency(cmd)
-                    self.inverter.command(cmd.u_d, cmd.u_q, cmd.enable, at=0.0)
+                    self.inverter.command(cmd.u_d, cmd.u_q, True, at=0.0)
                     break
                 self.stale += 1
-                if not cmd.enable:
-                    self.inverter.command(0.0, 0.0, False, at=0.0)
                 continue
             if self.now() < deadline:
                 continue

@@ -1,0 +1,405 @@
+"""motor_sim: a simulated PMSM inverter on the CAN bus (docs/motor_sim.md).
+
+It speaks the inverter side of config/pmsm_drive.dbc (drive_can/protocol.py) on a
+python-can bus and behaves like the drive a real bridge would talk to: the
+core's ``Inverter`` (model/inverter.py: the plant of eqs. (1)-(4), power stage,
+watchdog, current trip) clocked by ``RealtimeLoop`` or ``LockstepLoop``
+(model/sim_loop.py). The clock runs in its own thread, not in a ROS timer: the
+inverter's period must not wait on the executor. ROS carries only what a test
+rig adds to a drive: the load torque (/load_torque, a dynamometer), the lockstep
+hold point (/motor_sim/run_until), the true plant state (/motor_sim/true_state,
+for diagnostics and the closed_loop trace) and /diagnostics.
+
+    ros2 run pmsm_control motor_sim --ros-args -p interface:=socketcan -p channel:=vcan0
+"""
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+
+from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError, check_number
+from pmsm_control.drive_can.bus import BusOpenError, close_bus, open_bus, to_message
+from pmsm_control.drive_can.protocol import (FAULT_NAMES, STATE_NAMES, CounterError,
+                                             CounterTracker, DriveProtocol, ProtocolError)
+from pmsm_control.model.inverter import Inverter, InverterSettings
+from pmsm_control.model.params import load_motor_file
+from pmsm_control.model.sim_loop import LockstepLoop, RealtimeLoop, ReceivedCommand
+from pmsm_control.nodes.ros_msgs import DIAGNOSTICS_QOS, OPERATOR_QOS, SETPOINT_QOS
+
+TRUE_STATE_TOPIC = '/motor_sim/true_state'
+RUN_UNTIL_TOPIC = '/motor_sim/run_until'
+LOAD_TOPIC = '/load_torque'
+#: one row per period of /motor_sim/true_state (SI; state and faults as in DriveStatus)
+TRUE_STATE_FIELDS = ('k', 't', 'omega', 'theta', 'i_d', 'i_q', 'u_d', 'u_q', 'load_torque',
+                     'state', 'faults')
+TRUE_STATE_LABEL = ','.join(TRUE_STATE_FIELDS)
+PLANT_SCALES = ('R_s', 'L_d', 'L_q', 'L', 'Phi', 'J', 'B')
+_STATE_INT = {name: i for i, name in STATE_NAMES.items()}
+
+# name: (default, description, read_only)
+PARAMETERS = {
+    'interface': ('remote', 'python-can interface: socketcan, virtual, remote, ...', True),
+    'channel': ('ws://127.0.0.1:54701/', 'CAN channel: vcan0, can0, ws://127.0.0.1:PORT/', True),
+    'bitrate': (1_000_000, 'CAN bit rate [bit/s] (socketcan: set with ip link)', True),
+    'dbc_file': ('', 'DBC file; empty: the package config/pmsm_drive.dbc', True),
+    'motor_file': ('', 'motor and limits YAML; empty: the package config/motor.yaml', True),
+    'mode': ('realtime', 'realtime (fixed-rate clock) or lockstep (one period per command)', True),
+    'control_period': (1.0e-3, '[s] Ts: one feedback sample per period', True),
+    'pwm_period': (1.0e-4, '[s] PWM update interval; must divide control_period', True),
+    'watchdog_timeout': (5.0e-3, '[s] ENABLED with no valid command this long -> FAULT', True),
+    'i_trip': (15.0, '[A] |i_dq| above this -> overcurrent FAULT', True),
+    'status_period': (0.01, '[s] DriveStatus interval (also sent on every change)', True),
+    'load_torque': (0.0, '[N m] load torque T_L (also settable on /load_torque)', False),
+    **{f'plant.{n}_scale': (1.0, f'factor on the true plant\'s {n} (L: L_d and L_q)', False)
+       for n in PLANT_SCALES},
+    'lockstep.resend_timeout': (0.1, '[s] wall time before a sample is sent again', True),
+    'lockstep.max_resends': (5, 'resends before a period runs without an answer', True),
+    'lockstep.run_until': (-1.0, '[s] lockstep: sample k is sent only while k Ts < run_until '
+                                 '(negative: no hold); also on /motor_sim/run_until', False),
+    'true_state_batch': (50, 'rows per /motor_sim/true_state message (0: not published)', True),
+    'stats_file': ('', 'JSON file written at exit with the run figures; empty: none', True),
+}
+
+
+def package_config(name: str) -> Path:
+    """config/<name> of the source tree, else of the installed package share."""
+    here = Path(__file__).resolve().parents[2] / 'config' / name
+    if here.exists():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory('pmsm_control')) / 'config' / name
+    except Exception:  # noqa: BLE001 - not installed either: report the source path
+        return here
+
+
+def pack_rows(rows: list[tuple]) -> Float64MultiArray:
+    """/motor_sim/true_state: rows x TRUE_STATE_FIELDS, row-major."""
+    n, f = len(rows), len(TRUE_STATE_FIELDS)
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label='rows', size=n, stride=n * f),
+                      MultiArrayDimension(label=TRUE_STATE_LABEL, size=f, stride=f)]
+    msg.data = np.asarray(rows, dtype=np.float64).ravel().tolist()
+    return msg
+
+
+def unpack_rows(msg: Float64MultiArray) -> np.ndarray:
+    """Inverse of pack_rows; ValueError if the layout is not TRUE_STATE_FIELDS."""
+    dims = msg.layout.dim
+    if len(dims) != 2 or dims[1].label != TRUE_STATE_LABEL:
+        raise ValueError(f'{TRUE_STATE_TOPIC}: unexpected layout')
+    return np.asarray(msg.data, dtype=np.float64).reshape(dims[0].size, dims[1].size)
+
+
+def fault_bits(faults) -> int:
+    return sum(1 << FAULT_NAMES.index(f) for f in faults)
+
+
+class MotorSim(Node):
+    """The simulated inverter: CAN side in a clock thread, rig topics in ROS."""
+
+    def __init__(self):
+        super().__init__('motor_sim')
+        for name, (default, text, ro) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=text,
+                                                                      read_only=ro))
+        v = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.mode = v['mode']
+        if self.mode not in ('realtime', 'lockstep'):
+            raise ConfigError('mode', f'must be realtime or lockstep, got {self.mode!r}')
+        settings = InverterSettings(Ts=v['control_period'], pwm_period=v['pwm_period'],
+                                    watchdog_timeout=v['watchdog_timeout'], i_trip=v['i_trip'])
+        settings.validate()
+        self.Ts = settings.Ts
+        status_period = check_number('status_period', v['status_period'], minimum=self.Ts)
+        self._status_every = max(1, int(round(status_period / self.Ts)))
+        for name in ('lockstep.resend_timeout',):
+            check_number(name, v[name], minimum=0.0, strict=True)
+        if v['lockstep.max_resends'] < 0:
+            raise ConfigError('lockstep.max_resends', 'must be >= 0')
+        if v['true_state_batch'] < 0:
+            raise ConfigError('true_state_batch', 'must be >= 0')
+        self._run_until = check_number('lockstep.run_until', v['lockstep.run_until'])
+        self._batch = v['true_state_batch']
+        self._stats_file = v['stats_file']
+        self.nominal, self.limits = load_motor_file(v['motor_file'] or package_config('motor.yaml'))
+        self._scales = {n: check_number(f'plant.{n}_scale', v[f'plant.{n}_scale'], minimum=0.0,
+                                        strict=True) for n in PLANT_SCALES}
+        try:
+            self.protocol = DriveProtocol(v['dbc_file'] or None)
+        except ProtocolError as exc:
+            raise ConfigError('dbc_file', str(exc)) from None
+        self.inverter = Inverter(self._true_motor(self._scales), self.limits, settings)
+        self.inverter.load_torque = check_number('load_torque', v['load_torque'])
+        self.count = dict(invalid_frames=0, other_frames=0, error_frames=0,
+                          command_duplicate=0, command_stale=0, status_frames=0)
+        self._counter = CounterTracker()
+        self._invalid_event = False
+        self._last_status: tuple | None = None
+        self._last_status_k = -10**9
+        self._rows: list[tuple] = []
+        self._lock = threading.Lock()
+        self._gate = threading.Condition()
+        self.stop = threading.Event()
+        self.failure: str | None = None
+        self.bus = open_bus(v['interface'], v['channel'], v['bitrate'])   # BusOpenError
+        if self.mode == 'lockstep':
+            self.loop = LockstepLoop(self.inverter, self._send, self._receive,
+                                     v['lockstep.resend_timeout'], v['lockstep.max_resends'])
+        else:
+            self.loop = RealtimeLoop(self.inverter, self._send, self._receive)
+        self.true_pub = self.create_publisher(Float64MultiArray, TRUE_STATE_TOPIC, OPERATOR_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self.create_subscription(Float64, LOAD_TOPIC, self._on_load, SETPOINT_QOS)
+        self.create_subscription(Float64, RUN_UNTIL_TOPIC, self._on_run_until, SETPOINT_QOS)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._t_start = math.nan
+        self._t_end = math.nan
+        self.thread = threading.Thread(target=self._run, name='inverter-clock', daemon=True)
+        self.get_logger().info(
+            f'{self.mode} inverter, Ts {self.Ts:g} s, on {v["interface"]} {v["channel"]}')
+
+    def _true_motor(self, scales: dict):
+        f = {n: s for n, s in scales.items() if s != 1.0}
+        L = f.pop('L', 1.0)
+        motor = self.nominal.scaled(**f) if f else self.nominal
+        return motor.scaled(L=L) if L != 1.0 else motor
+
+    # -- CAN side (clock thread) --------------------------------------------------------
+    def _receive(self, timeout: float) -> ReceivedCommand | None:
+        msg = self.bus.recv(timeout)
+        arrival = time.monotonic()
+        if msg is None:
+            return None
+        if msg.is_error_frame:
+            self.count['error_frames'] += 1
+            return None
+        if msg.arbitration_id != self.protocol.command_id:
+            self.count['other_frames'] += 1      # other nodes' traffic, not for the inverter
+            return None
+        try:
+            cmd = self.protocol.decode(msg.arbitration_id, bytes(msg.data),
+                                       is_extended_id=msg.is_extended_id,
+                                       is_remote_frame=msg.is_remote_frame)
+            self._counter.update(cmd.counter)
+        except CounterError as exc:
+            self.count[f'command_{exc.kind}'] += 1
+            return None
+        except ProtocolError:
+            self.count['invalid_frames'] += 1
+            self._invalid_event = True           # reported in the next DriveStatus
+            return None
+        return ReceivedCommand(cmd.answers, cmd.u_d, cmd.u_q, cmd.enable, arrival)
+
+    def _send(self, sample) -> None:
+        k8 = sample.k % 256
+        state, faults = _STATE_INT[sample.state], fault_bits(sample.faults)
+        if self._invalid_event:
+            faults |= 1 << FAULT_NAMES.index('command_invalid')
+        if (state, faults) != self._last_status or \
+                sample.k - self._last_status_k >= self._status_every:
+            self._send_status(k8, state, faults)
+            self._last_status_k = sample.k
+        for frame in self.protocol.encode_sample(k8, sample.omega, sample.theta,
+                                                 sample.i_d, sample.i_q):
+            self.bus.send(to_message(frame))
+
+    def _send_status(self, k8: int, state: int, faults: int) -> None:
+        self.bus.send(to_message(self.protocol.encode_status(k8, state, faults,
+                                                             self.limits.V_dc)))
+        self._last_status = (state, faults)
+        self._invalid_event = False
+        self.count['status_frames'] += 1
+
+    def _gated(self) -> bool:
+        return self.mode == 'lockstep' and self._run_until >= 0.0 and \
+            self.inverter.k * self.Ts >= self._run_until
+
+    def _hold(self) -> None:
+        """Lockstep hold point: publish what we have; a disable still acts."""
+        self._flush()
+        while self._gated() and not self.stop.is_set():
+            cmd = self._receive(0.02)
+            if cmd is not None and not cmd.enable and self.inverter.state != 'DISABLED':
+                self.inverter.command_now(0.0, 0.0, False)
+                s = self.inverter.sample()
+                self._send_status(s.k % 256, _STATE_INT[s.state], fault_bits(s.faults))
+
+    def _run(self) -> None:
+        try:
+            inv = self.inverter
+            if self.mode == 'realtime':
+                self.loop.start()
+            self._t_start = time.monotonic()
+            while not self.stop.is_set():
+                if self._gated():
+                    self._hold()
+                    continue
+                s = inv.sample()
+                if not self.loop.period(self.stop.is_set):
+                    break
+                self._record(s)
+        except Exception as exc:  # noqa: BLE001 - a dead bus ends the node, with the reason
+            self.failure = f'{type(exc).__name__}: {exc}'
+        finally:
+            self._t_end = time.monotonic()
+            self.stop.set()
+
+    def _record(self, s) -> None:
+        inv = self.inverter
+        row = (s.k, s.t, s.omega, s.theta, s.i_d, s.i_q, inv.u_applied[0], inv.u_applied[1],
+               inv.load_applied, _STATE_INT[s.state], fault_bits(s.faults))
+        if self._batch:
+            with self._lock:
+                self._rows.append(row)
+                full = len(self._rows) >= self._batch
+            if full:
+                self._flush()
+
+    def _flush(self) -> None:
+        with self._lock:
+            rows, self._rows = self._rows, []
+        if rows:
+            self.true_pub.publish(pack_rows(rows))
+
+    # -- ROS side (executor thread) -----------------------------------------------------
+    def _on_load(self, msg: Float64) -> None:
+        if not math.isfinite(msg.data):
+            self.get_logger().warning(f'{LOAD_TOPIC} {msg.data!r} rejected (not finite)')
+            return
+        self.inverter.load_torque = float(msg.data)
+
+    def _on_run_until(self, msg: Float64) -> None:
+        if not math.isfinite(msg.data):
+            self.get_logger().warning(f'{RUN_UNTIL_TOPIC} {msg.data!r} rejected (not finite)')
+            return
+        self._run_until = float(msg.data)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        scales = dict(self._scales)
+        load = run_until = None
+        try:
+            for p in params:
+                if p.name == 'load_torque':
+                    load = check_number(p.name, p.value)
+                elif p.name == 'lockstep.run_until':
+                    run_until = check_number(p.name, p.value)
+                elif p.name.startswith('plant.'):
+                    scales[p.name[6:-6]] = check_number(p.name, p.value, minimum=0.0, strict=True)
+            motor = self._true_motor(scales)
+            motor.validate('plant')
+        except (ConfigError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if load is not None:
+            self.inverter.load_torque = load
+        if run_until is not None:
+            self._run_until = run_until
+        if scales != self._scales:
+            self._scales = scales
+            self.inverter.set_motor(motor)
+            self.get_logger().info(f'true plant now {motor}')
+        return SetParametersResult(successful=True)
+
+    def figures(self) -> dict:
+        """The run's figures (diagnostics, stats_file)."""
+        loop, inv = self.loop, self.inverter
+        lat = np.asarray(loop.latencies) if loop.latencies else np.array([math.nan])
+        wall = (self._t_end if math.isfinite(self._t_end) else time.monotonic()) - self._t_start
+        out = dict(mode=self.mode, k=inv.k, t=inv.t, periods=loop.periods, wall_s=wall,
+                   periods_per_s=loop.periods / wall if wall > 0 else math.nan,
+                   state=inv.state, faults=sorted(inv.faults), trips=inv.trips,
+                   commands=inv.commands, stale_answers=loop.stale,
+                   latency_n=len(loop.latencies),
+                   latency_p50_s=float(np.percentile(lat, 50)),
+                   latency_p99_s=float(np.percentile(lat, 99)),
+                   latency_max_s=float(np.max(lat)), **self.count,
+                   command_counter_resyncs=self._counter.resyncs, failure=self.failure)
+        if isinstance(loop, RealtimeLoop):
+            late = np.asarray(loop.lateness) if loop.lateness else np.array([math.nan])
+            out.update(missed=loop.missed, lateness_p50_s=float(np.percentile(late, 50)),
+                       lateness_p99_s=float(np.percentile(late, 99)),
+                       lateness_max_s=float(np.max(late)))
+        else:
+            out.update(resends=loop.resends, unanswered=loop.unanswered)
+        return out
+
+    def _publish_diagnostics(self) -> None:
+        f = self.figures()
+        level = DiagnosticStatus.OK
+        if f['state'] == 'FAULT' or f['failure']:
+            level = DiagnosticStatus.ERROR
+        elif f.get('missed') or f.get('unanswered'):
+            level = DiagnosticStatus.WARN
+        msg = f"{f['state']}" + (f" ({','.join(f['faults'])})" if f['faults'] else '')
+        status = DiagnosticStatus(level=level, name='motor_sim: inverter', hardware_id='motor_sim',
+                                  message=msg, values=[KeyValue(key=k, value=_fmt(x))
+                                                       for k, x in f.items()])
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+    def write_stats(self) -> None:
+        if self._stats_file:
+            Path(self._stats_file).write_text(json.dumps(self.figures(), indent=1) + '\n')
+
+
+def _fmt(x) -> str:
+    if isinstance(x, float):
+        return f'{x:.6g}'
+    if isinstance(x, list):
+        return ','.join(x)
+    return str(x)
+
+
+def main(args=None) -> int:
+    # Own SIGINT/SIGTERM handling: the clock stops first, then the last rows and
+    # the stats go out while the ROS context is still alive.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = MotorSim()
+    except (ConfigError, ParameterException, BusOpenError, ValueError) as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return EXIT_BAD_INPUT
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: node.stop.set())
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    node.thread.start()
+    try:
+        while not node.stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        node.stop.set()
+        node.thread.join(5.0)
+        node._flush()
+        node._publish_diagnostics()
+        node.write_stats()
+        close_bus(node.bus)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    if node.failure:
+        print(f'error: motor_sim stopped: {node.failure}', file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
