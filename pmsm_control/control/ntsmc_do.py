@@ -44,8 +44,8 @@ term need a sampling rate well above the speed bandwidth; 1 ms (10 current-loop
 periods) is a common industrial speed-loop rate, while the paper's 10 ms for its
 PI cascade would limit a sliding-mode loop to a few tens of rad/s before the
 discrete switching chatters. Limits: i_q* at +/- i_max, and the integral x1
-stops integrating while i_q* is limited and e1 would drive it further (conditional
-integration, no wind-up); the current PIs have their own conditional integration
+stops integrating while i_q* is limited, or the q-axis current PI is at the voltage
+circle, and e1 would drive it further (conditional integration, no wind-up); the current PIs have their own conditional integration
 and the voltage circle. d1_hat in rad/s^2.
 """
 from __future__ import annotations
@@ -61,7 +61,8 @@ from pmsm_control.control.base import Controller, Measurement
 from pmsm_control.control.ndo import (NDO_BLOCK, ndo_estimate, ndo_initial_z, ndo_update,
                                       pack_ndo)
 from pmsm_control.control.pi import (CUR_STATE, current_initial_state, current_pi,
-                                     pack_current_loop, period_ratio, validate_current_gains)
+                                     limit_direction, pack_current_loop, period_ratio,
+                                     validate_current_gains)
 from pmsm_control.control.power import clamp, sgn, spow
 from pmsm_control.model.params import DriveLimits, MotorParams
 
@@ -118,7 +119,9 @@ def ntsmc_do_kernel(x, p, i_d, i_q, omega, w, dw, ddw):
         raw = (dw - d1_hat - p[_BETA] * p[_QP] * spow(e1, 2.0 - p[_ALPHA])
                - p[_ETA] * sw) / a                                           # (F8)
         iq_ref = clamp(raw, -i_max, i_max)
-        if not (iq_ref != raw and raw * e1 < 0.0):      # conditional integration
+        # conditional integration: no integrating while i_q* is clamped or the
+        # current loop is at the voltage circle in the direction e1 pushes
+        if limit_direction(x, _XC, raw, iq_ref) * e1 >= 0.0:
             x[_X1] += p[_TW] * e1
         x[_IQREF] = iq_ref
         x[_D1] = d1_hat

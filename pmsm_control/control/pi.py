@@ -20,8 +20,10 @@ of e.g. Krishnan, "Permanent Magnet Synchronous and Brushless DC Motor Drives"
 * i_q* limited to +/- limits.i_max;
 * anti-windup by conditional integration on all three integrators: an
   integrator is frozen while its output is limited and the error would drive it
-  further into the limit; the speed integrator is in addition clamped to
-  +/- i_max.
+  further into the limit; for the speed integrator "limited" means i_q* at
+  +/- i_max *or* the q-axis current PI at the voltage circle (a cascade whose
+  inner loop saturates must not wind up its outer loop); it is in addition
+  clamped to +/- i_max.
 
 The speed PI takes the shared shaped reference's w and ignores dw, ddw: a plain
 PI cascade has no reference feedforward.
@@ -52,8 +54,11 @@ from pmsm_control.units import RPM_PER_RAD_S
 # --- current-loop parameter block (offset po in p), shared with ntsmc_do.py ---------
 CUR_KP, CUR_KI, CUR_TS, CUR_UMAX, CUR_NP, CUR_LD, CUR_LQ, CUR_PHI, CUR_DEC = range(9)
 CURRENT_BLOCK = 9
-#: current-loop state block (offset xo in x): the two integrators [V]
-CUR_STATE = 2
+#: current-loop state block (offset xo in x): the two integrators [V], and the
+#: q-axis limit flag of the last period (+1 / -1: u_q cut by the circle while
+#: positive / negative, 0: not limited) that the speed loops use for anti-windup
+CUR_STATE = 3
+CUR_QLIM = 2
 
 
 @njit
@@ -93,7 +98,26 @@ def current_pi(x, xo, p, po, i_d, i_q, omega, i_d_ref, i_q_ref):
         x[xo] = clamp(x[xo] + kiT * e_d, -u_max, u_max)
     if not (limited and u_q != v_q and e_q * v_q > 0.0):
         x[xo + 1] = clamp(x[xo + 1] + kiT * e_q, -u_max, u_max)
+    x[xo + CUR_QLIM] = 0.0
+    if limited and u_q != v_q:
+        x[xo + CUR_QLIM] = 1.0 if v_q > 0.0 else -1.0
     return u_d, u_q
+
+
+@njit
+def limit_direction(x, xo, cmd, cmd_limited):
+    """+1 / -1 when the current command cannot act further up / down, else 0.
+
+    Either the speed loop's own i_q* clamp (cmd != cmd_limited) or the current
+    loop's q-axis voltage limit (flag at x[xo + CUR_QLIM]) stops it: a speed
+    integrator must then not integrate in that direction (conditional integration
+    across the cascade, so a long voltage saturation winds nothing up).
+    """
+    if cmd_limited < cmd:
+        return 1.0
+    if cmd_limited > cmd:
+        return -1.0
+    return x[xo + CUR_QLIM]
 
 
 def pack_current_loop(kp: float, ki: float, decoupling: bool, motor: MotorParams,
@@ -106,8 +130,8 @@ def pack_current_loop(kp: float, ki: float, decoupling: bool, motor: MotorParams
 def current_initial_state(meas: Measurement | None, motor: MotorParams) -> list[float]:
     """Bumpless (re)start: integrators hold the resistive drop of the measured currents."""
     if meas is None:
-        return [0.0, 0.0]
-    return [motor.R_s * meas.i_d, motor.R_s * meas.i_q]
+        return [0.0, 0.0, 0.0]
+    return [motor.R_s * meas.i_d, motor.R_s * meas.i_q, 0.0]
 
 
 def validate_current_gains(prefix: str, kp: Any, ki: Any, decoupling: Any) -> None:
@@ -165,7 +189,7 @@ def pi_kernel(x, p, i_d, i_q, omega, w, dw, ddw):
         e = w - omega
         v = p[_KPW] * e + x[_IW]
         iq_ref = clamp(v, -i_max, i_max)
-        if not (iq_ref != v and e * v > 0.0):     # conditional integration
+        if limit_direction(x, _XO, v, iq_ref) * e <= 0.0:    # conditional integration
             x[_IW] = clamp(x[_IW] + p[_KIW] * p[_TW] * e, -i_max, i_max)
         x[_IQREF] = iq_ref
     x[_CNT] -= 1.0
