@@ -19,6 +19,9 @@ bntsmc:
   q2: 5
   k3: 50.0             # reaching law ds2/dt = -k3 sgn(s2) - k4 s2, eq. (16)
   k4: 1800.0
+  # The paper's gains are for its 0.1 ms period. At a 1 ms period k4 Ts = 1.8 and
+  # the d loop is lost when the plant's L is 30 % below nominal; use k2: 800,
+  # k4: 900 there (docs/control.md, benchmarks/control_figures.py).
 
 # FTDO, eq. (20): estimates d1 (z1) and its derivative (z2).
 ftdo:

@@ -62,6 +62,19 @@ def test_bntsmc_without_observer_keeps_the_offset_d1_over_c1(Ts):
     assert e1 == pytest.approx(d1 / c.gains['bntsmc'].c1, rel=0.05)
 
 
+@pytest.mark.parametrize('factors', [{'L': 0.7}, {'L': 1.3}, {'L': 0.7, 'Phi': 0.7}, {'Phi': 1.3}])
+def test_1ms_gains_are_robust_to_the_papers_parameter_errors(factors):
+    """At 1 ms the paper's k4 Ts = 1.8 loses the d loop when L is 30 % low
+    (benchmarks/control_figures.py); k2 = 800, k4 = 900 keep every case stable."""
+    gains = {'bntsmc': BNTSMCGains(k2=800.0, k4=900.0)}
+    o = run_loop(make(BNTSMCFTDO, 1e-3, gains), 0.8, [[0, W600]], [[0, 0.5], [0.4, 1.5]],
+                 plant_motor=M.scaled(**factors))
+    late = o['t'] > 0.3
+    assert abs(o['speed'][-1] - W600) * RPM < 0.5
+    assert np.max(np.abs(o['i_d'][late])) < 0.3
+    assert np.max(np.abs(o['i_q'])) <= LIM.i_max
+
+
 @pytest.mark.parametrize('cls', [BNTSMC, BNTSMCFTDO])
 @pytest.mark.parametrize('Ts', PERIODS)
 @pytest.mark.parametrize('target_rpm', [1000.0, -1000.0])
