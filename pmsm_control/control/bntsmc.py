@@ -34,7 +34,14 @@ Discrete-time choices (ours; the paper states the law in continuous time):
 * Current limit (our addition): the virtual control x2* is saturated to
   +/- n_p Phi i_max / J, so the law never asks for |i_q| > i_max. The terms
   -x1*'' + d1' + c1 (x2 + d1 - x1*') of (13)/(24) are exactly -d(x2*)/dt; while
-  x2* is saturated its derivative is zero and those terms are dropped.
+  x2* is saturated its derivative is zero and those terms are dropped, and the
+  s1 integral rests (no integral overshoot when the current leaves the limit).
+* One-period current guard (our addition): u_q is cut back where the nominal
+  model, Euler over Ts, says it would take |i_q| past i_max at the next sample.
+  It is inactive in normal tracking and stops the discrete reaching law from
+  overshooting the limit when x2* jumps (k2 Ts = 1.2 at a 1 ms period).
+* At a 1 ms period the paper's k4 Ts = 1.8 leaves no margin: a plant L 30 % below
+  nominal loses the d loop; k2 = 800, k4 = 900 are robust (docs/control.md).
 """
 from __future__ import annotations
 
