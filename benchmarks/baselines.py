@@ -40,8 +40,7 @@ from pmsm_control.experiments.metrics import compute_metrics  # noqa: E402
 from pmsm_control.experiments.scenario import (Piecewise, Scenario,  # noqa: E402
                                                load_scenarios, select)
 from pmsm_control.experiments.simulate import simulate  # noqa: E402
-from pmsm_control.model.params import (DriveLimits, MotorParams,  # noqa: E402
-                                       dataclass_from_mapping, load_motor_file)
+from pmsm_control.model.params import dataclass_from_mapping, load_motor_file  # noqa: E402
 from pmsm_control.units import RPM_PER_RAD_S, rpm_to_rad_s  # noqa: E402
 
 TS = 1e-4

@@ -27,7 +27,8 @@ command), which is how NTSM is put on PMSM speed loops:
 so ds/dt = -(p / (beta q)) |e1|^(p/q - 1) (eta sat(s/phi) - (d1 - d1_hat)): eta
 has to cover only the observer's error. Signed powers via power.spow.
 
-Chattering: (1) the observer takes the load, so eta stays small; (2) sgn(s) is
+Chattering: (1) the observer carries the load, so the switching term only covers
+the observer's error (Feng's condition eta > |d1 - d1_hat|); (2) sgn(s) is
 replaced by the boundary layer sat(s/phi) (Slotine & Li, "Applied Nonlinear
 Control", 1991, sec. 7.2; phi = 0 gives Feng's sgn(s)); (3) the current PIs
 filter what is left. The e1^(2 - p/q) term has an unbounded slope at e1 = 0;
@@ -39,14 +40,16 @@ Observer: Chen's nonlinear disturbance observer of the mechanical equation
 speed loop.
 
 Speed-loop period ``speed_period`` (default 1 ms, a gain field, a positive
-multiple of Ts): the NTSM's finite-time dynamics and the integrated switching
-term need a sampling rate well above the speed bandwidth; 1 ms (10 current-loop
-periods) is a common industrial speed-loop rate, while the paper's 10 ms for its
-PI cascade would limit a sliding-mode loop to a few tens of rad/s before the
-discrete switching chatters. Limits: i_q* at +/- i_max, and the integral x1
-stops integrating while i_q* is limited, or the q-axis current PI is at the voltage
-circle, and e1 would drive it further (conditional integration, no wind-up); the current PIs have their own conditional integration
-and the voltage circle. d1_hat in rad/s^2.
+multiple of Ts): the NTSM's finite-time dynamics and its thin boundary layer
+need a sampling rate well above the speed bandwidth; 1 ms (10 current-loop
+periods) is a common industrial speed-loop rate; with the same gains at the
+paper's 10 ms (its PI cascade's period) the loop falls into a limit cycle of about
++/-100 r/min (docs/baselines.md).
+
+Limits: i_q* at +/- i_max, and the integral x1 stops integrating while i_q* is
+limited, or the q-axis current PI is at the voltage circle, and e1 would drive it
+further (conditional integration, no wind-up); the current PIs have their own
+conditional integration and the voltage circle. d1_hat in rad/s^2.
 """
 from __future__ import annotations
 
