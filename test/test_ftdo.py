@@ -9,7 +9,7 @@ from pmsm_control.config_errors import ConfigError
 from pmsm_control.control.bntsmc import BNTSMC
 from pmsm_control.control.bntsmc_ftdo import BNTSMCFTDO
 from pmsm_control.control.ftdo import FTDO, FTDOGains
-from pmsm_control.model.params import MotorParams
+from pmsm_control.model.params import DriveLimits, MotorParams
 
 M = MotorParams()
 K = M.n_p * M.Phi / M.J            # x2 = K i_q
@@ -124,8 +124,7 @@ def test_bad_observer_gains_name_the_key(changes, key):
     with pytest.raises(ConfigError):
         FTDO(FTDOGains(**changes), M, 1e-4)
     with pytest.raises(ConfigError):
-        BNTSMCFTDO({'ftdo': FTDOGains(**changes)}, M, __import__('pmsm_control.model.params',
-                   fromlist=['DriveLimits']).DriveLimits(), 1e-4)
+        BNTSMCFTDO({'ftdo': FTDOGains(**changes)}, M, DriveLimits(), 1e-4)
 
 
 def test_injection_gains_are_those_of_eq_20():

@@ -1,5 +1,6 @@
 """The plant kernel (model/pmsm.py): accuracy, inverter limit, parameters."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ from pmsm_control.config_errors import ConfigError
 from pmsm_control.model.params import DriveLimits, MotorParams, load_motor_file
 from pmsm_control.model.pmsm import PMSM, pack_plant, pmsm_step
 
-REPO_CONFIG = __import__('pathlib').Path(__file__).resolve().parents[1] / 'config'
+REPO_CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
 
 def drive(plant, volts, T_L, h, sub):
