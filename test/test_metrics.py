@@ -26,18 +26,18 @@ def test_keys_and_band():
     t, ref, w, tl = step_trace()
     m = compute_metrics(t, ref, w, tl)
     assert tuple(m) == METRIC_KEYS
-    assert band_rad_s(rpm_to_rad_s(600)) == pytest.approx(rpm_to_rad_s(6.0))   # 1 %
+    assert band_rad_s(rpm_to_rad_s(600)) == pytest.approx(rpm_to_rad_s(3.0))   # 0.5 %
     assert band_rad_s(rpm_to_rad_s(100)) == pytest.approx(rpm_to_rad_s(2.0))   # floor
-    assert band_rad_s(rpm_to_rad_s(-1000)) == pytest.approx(rpm_to_rad_s(10.0))
+    assert band_rad_s(rpm_to_rad_s(-1000)) == pytest.approx(rpm_to_rad_s(5.0))
 
 
 def test_step_overshoot_and_response_time():
     t, ref, w, tl = step_trace()
     m = compute_metrics(t, ref, w, tl)
     assert m['overshoot_rpm'] == pytest.approx(10.0, abs=1e-6)
-    # leaves the +6 r/min band at 606 r/min on the way up, re-enters at
-    # 0.2 + 0.2 * (610 - 606) / 10 = 0.28 s and stays.
-    assert m['response_time_s'] == pytest.approx(0.28, abs=2 * DT)
+    # leaves the +3 r/min band at 603 r/min on the way up, re-enters at
+    # 0.2 + 0.2 * (610 - 603) / 10 = 0.34 s and stays.
+    assert m['response_time_s'] == pytest.approx(0.34, abs=2 * DT)
     assert m['steady_band_rpm'] == pytest.approx(0.0, abs=1e-9)
     assert m['load_up_drop_rpm'] is None and m['load_down_recovery_s'] is None
 
@@ -48,8 +48,8 @@ def test_no_overshoot_and_steady_ripple():
     m = compute_metrics(t, ref, w, tl)
     assert m['overshoot_rpm'] == pytest.approx(1.5, abs=1e-3)   # only the ripple
     assert m['steady_band_rpm'] == pytest.approx(1.5, abs=1e-3)
-    # no overshoot: enters the band at 594 r/min, 0.2 * 594/600 = 0.198 s
-    assert m['response_time_s'] == pytest.approx(0.198, abs=2 * DT)
+    # no overshoot: enters the band at 597 r/min, 0.2 * 597/600 = 0.199 s
+    assert m['response_time_s'] == pytest.approx(0.199, abs=2 * DT)
 
 
 def test_negative_step_overshoot_is_positive_magnitude():
@@ -86,17 +86,17 @@ def test_load_fluctuation_and_adjustment_time():
     m = compute_metrics(*load_trace())
     assert m['load_up_drop_rpm'] == pytest.approx(-20.0, abs=1e-6)
     assert m['load_down_rise_rpm'] == pytest.approx(13.0, abs=1e-6)
-    # band 6 r/min: -6 reached at 5.05 + 0.2 * 14/20 = 5.19 s
-    assert m['load_up_recovery_s'] == pytest.approx(0.19, abs=2e-3)
-    assert m['load_down_recovery_s'] == pytest.approx(0.05 + 0.2 * 7 / 13, abs=2e-3)
+    # band 3 r/min: -3 reached at 5.05 + 0.2 * 17/20 = 5.22 s
+    assert m['load_up_recovery_s'] == pytest.approx(0.22, abs=2e-3)
+    assert m['load_down_recovery_s'] == pytest.approx(0.05 + 0.2 * 10 / 13, abs=2e-3)
     # no setpoint step: the motor was already at speed; steady band from the start
     assert m['overshoot_rpm'] is None and m['response_time_s'] is None
     assert m['steady_band_rpm'] == pytest.approx(0.0)
 
 
 def test_small_load_dip_inside_band_recovers_at_once():
-    m = compute_metrics(*load_trace(up_rpm=-4.0, down_rpm=3.0))
-    assert m['load_up_drop_rpm'] == pytest.approx(-4.0, abs=1e-6)
+    m = compute_metrics(*load_trace(up_rpm=-2.5, down_rpm=2.0))
+    assert m['load_up_drop_rpm'] == pytest.approx(-2.5, abs=1e-6)
     assert m['load_up_recovery_s'] == 0.0 and m['load_down_recovery_s'] == 0.0
 
 
@@ -133,8 +133,8 @@ def test_largest_step_is_summarised_and_nonuniform_time():
     w = np.where(t < 1.0, ramp(t, 0, 0.2, 0, rpm_to_rad_s(100)),
                  ramp(t, 1.0, 1.3, rpm_to_rad_s(100), rpm_to_rad_s(500)))
     m = compute_metrics(t, ref, w, np.zeros_like(t))
-    # the 100 -> 500 r/min step: band 5 r/min, entered at 495 r/min
-    assert m['response_time_s'] == pytest.approx(0.3 * 395 / 400, abs=3e-3)
+    # the 100 -> 500 r/min step: band 2.5 r/min, entered at 497.5 r/min
+    assert m['response_time_s'] == pytest.approx(0.3 * 397.5 / 400, abs=3e-3)
 
 
 def test_bad_arrays_raise():
@@ -150,8 +150,8 @@ def test_fluctuation_is_measured_from_the_speed_before_the_event():
     t = np.arange(0.0, 2.0, 1e-3)
     ref = np.full_like(t, rpm_to_rad_s(600))
     tl = np.where(t < 1.0, 1.5, 0.5)
-    rpm = 592.0 + np.where(t < 1.05, ramp(t, 1.0, 1.05, 0, 10), ramp(t, 1.05, 1.3, 10, 4))
+    rpm = 592.0 + np.where(t < 1.05, ramp(t, 1.0, 1.05, 0, 10), ramp(t, 1.05, 1.3, 10, 7))
     m = compute_metrics(t, ref, rpm_to_rad_s(rpm), tl)
     assert m['load_down_rise_rpm'] == pytest.approx(10.0, abs=1e-6)
-    # into the 6 r/min band at 594 r/min on the way up (1.0 + 0.05 * 2/10 s), then stays
-    assert m['load_down_recovery_s'] == pytest.approx(0.01, abs=2e-3)
+    # into the 3 r/min band at 597 r/min on the way up (1.0 + 0.05 * 5/10 s), then stays
+    assert m['load_down_recovery_s'] == pytest.approx(0.025, abs=2e-3)

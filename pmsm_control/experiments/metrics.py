@@ -20,8 +20,11 @@ Events
 
 Band
     The speed is *in band* when |omega - omega*| <= band, with
-    band = max(band_abs_rpm, band_rel * |omega*|) = max(2 r/min, 1 % of the setpoint),
-    about the steady precision the paper reports (+/-2..6 r/min).
+    band = max(band_abs_rpm, band_rel * |omega*|) = max(2 r/min, 0.5 % of the setpoint),
+    i.e. 2 / 3 / 5 r/min at 200 / 600 / 1000 r/min, about the steady precision the
+    paper reports (+/-6 / 2 / 3 r/min) and tight enough that a load dip of ten
+    r/min counts as leaving it. For noisy recorded data pass a wider band
+    (``band_abs_rpm``, ``band_rel``) and say so; ``steady_band_rpm`` shows the noise.
 
 Metrics (r/min for speeds, s for times; None where it does not apply)
     overshoot_rpm
@@ -60,7 +63,7 @@ METRIC_KEYS = ('overshoot_rpm', 'response_time_s', 'steady_band_rpm', 'load_up_d
                'load_up_recovery_s', 'load_down_rise_rpm', 'load_down_recovery_s')
 
 BAND_ABS_RPM = 2.0
-BAND_REL = 0.01
+BAND_REL = 0.005
 REF_TOL = 0.1        # rad/s
 LOAD_TOL = 0.05      # N m
 MERGE_S = 5e-3       # s

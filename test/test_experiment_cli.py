@@ -1,0 +1,147 @@
+"""The installed ``experiment`` executable: bad input, a short end-to-end run, the claim.
+
+Runs the colcon-installed script (what ``ros2 run pmsm_control experiment`` starts),
+so the default config files come from the installed share directory.
+"""
+import csv
+import json
+import math
+import subprocess
+
+import pytest
+import yaml
+
+from conftest import executable
+from pmsm_control.experiments.metrics import METRIC_KEYS
+from pmsm_control.experiments.simulate import TRACE_COLUMNS
+
+SHORT = {
+    'defaults': {'control_period': 1e-4, 'duration': 0.5},
+    'scenarios': [
+        {'name': 'short_step', 'speed_ref': [[0.0, 62.831853]], 'load_torque': [[0.0, 0.5]],
+         'paper': {'overshoot_rpm': {'pi': 48, 'bntsmc_ftdo': 6}}},
+        {'name': 'short_load', 'speed_ref': [[0.0, 62.831853]],
+         'load_torque': [[0.0, 0.5], [0.3, 1.5], [0.4, 0.5]]},
+    ],
+}
+
+
+def run(*args, timeout=300):
+    return subprocess.run([str(executable('experiment')), *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def write(path, data):
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def edited(change):
+    data = yaml.safe_load(yaml.safe_dump(SHORT))
+    change(data)
+    return data
+
+
+def _first(d):
+    return d['scenarios'][0]
+
+
+BAD_SCENARIOS = [
+    ('missing key', lambda d: _first(d).pop('speed_ref'), 'scenarios.short_step.speed_ref'),
+    ('wrong type', lambda d: _first(d).update(duration='long'), 'scenarios.short_step.duration'),
+    ('non-positive period', lambda d: _first(d).update(control_period=0.0),
+     'scenarios.short_step.control_period'),
+    ('unknown plant parameter', lambda d: _first(d).update(plant={'flux': 1.3}),
+     'scenarios.short_step.plant.flux'),
+]
+BAD_GAINS = [
+    ('p not odd', {'bntsmc': {'p1': 6}}, 'bntsmc.p1'),
+    ('p/q outside (1, 2)', {'bntsmc': {'p1': 11, 'q1': 5}}, 'bntsmc.p1'),
+    ('negative gain', {'bntsmc': {'k1': -10.0}}, 'bntsmc.k1'),
+]
+
+
+def assert_bad_input(proc, key):
+    assert proc.returncode == 2, proc.stderr
+    assert 'Traceback' not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f'error: {key}:'), proc.stderr
+
+
+@pytest.mark.parametrize('what,change,key', BAD_SCENARIOS, ids=[b[0] for b in BAD_SCENARIOS])
+def test_bad_scenario_file(tmp_path, what, change, key):
+    assert_bad_input(run('--scenarios', write(tmp_path / 's.yaml', edited(change))), key)
+
+
+@pytest.mark.parametrize('what,gains,key', BAD_GAINS, ids=[b[0] for b in BAD_GAINS])
+def test_bad_gains_file(tmp_path, what, gains, key):
+    proc = run('--scenarios', write(tmp_path / 's.yaml', SHORT), '--gains', write(tmp_path / 'g.yaml', gains))
+    assert_bad_input(proc, key)
+
+
+def test_bad_options(tmp_path):
+    scen = write(tmp_path / 's.yaml', SHORT)
+    assert_bad_input(run('--scenarios', scen, '--controllers', 'pi,lqr'), '--controllers')
+    assert_bad_input(run('--scenarios', scen, '--motor', write(tmp_path / 'm.yaml', {'motor': {'J': 'heavy'}})),
+                     'motor.J')
+    assert_bad_input(run('--scenarios', tmp_path / 'missing.yaml'), str(tmp_path / 'missing.yaml'))
+
+
+@pytest.mark.parametrize('args,key', [(['--only', 'nope'], '--only'), (['--trace-every', '-1'], '--trace-every'),
+                                      (['--controllers', ''], '--controllers'), (['--bogus'], 'unrecognized')])
+def test_bad_options_in_process(tmp_path, capsys, args, key):
+    from pmsm_control.experiments import cli
+    with pytest.raises(SystemExit) as exc:
+        cli.main(['--scenarios', str(write(tmp_path / 's.yaml', SHORT)), *args])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith('error: ') and key in err[0]
+
+
+def test_short_run_writes_json_csv_png(tmp_path):
+    proc = run('--scenarios', write(tmp_path / 's.yaml', SHORT), '--controllers', 'pi,bntsmc_ftdo',
+               '--json', tmp_path / 'r.json', '--traces', tmp_path / 'traces', '--plots', tmp_path / 'plots')
+    assert proc.returncode == 0, proc.stderr
+    assert 'Traceback' not in proc.stderr
+    progress = [ln for ln in proc.stderr.splitlines() if ln.startswith('[')]
+    assert len(progress) == 4 and progress[-1].startswith('[4/4]')
+    assert 'short_step' in proc.stdout and '(48)' in proc.stdout       # paper beside simulated
+
+    doc = json.loads((tmp_path / 'r.json').read_text())
+    runs = {(r['scenario'], r['controller']): r for r in doc['runs']}
+    assert set(runs) == {(s, c) for s in ('short_step', 'short_load') for c in ('pi', 'bntsmc_ftdo')}
+    for r in runs.values():
+        assert tuple(r['metrics']) == METRIC_KEYS
+        assert r['nominal_motor'] == r['true_motor']
+    step = runs[('short_step', 'bntsmc_ftdo')]['metrics']
+    assert step['response_time_s'] is not None and 0.05 < step['response_time_s'] < 0.5
+    assert step['load_up_drop_rpm'] is None
+    load = runs[('short_load', 'pi')]['metrics']
+    assert load['load_up_drop_rpm'] < -1.0 and load['load_down_rise_rpm'] > 1.0
+
+    for (s, c) in runs:
+        with open(tmp_path / 'traces' / f'{s}__{c}.csv') as f:
+            rows = list(csv.reader(f))
+        assert tuple(rows[0]) == TRACE_COLUMNS
+        data = [[float(v) for v in row] for row in rows[1:]]
+        assert len(data) == 500                                  # 0.5 s at the 1 ms default
+        speed = [row[2] for row in data]
+        assert abs(speed[-1] - 62.831853) < 1.0                  # it got there
+        assert all(math.isfinite(v) for row in data for v in row if not math.isnan(row[7]))
+    for s in ('short_step', 'short_load'):
+        png = (tmp_path / 'plots' / f'{s}.png').read_bytes()
+        assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 10_000
+
+
+def _fluctuations(tmp_path, scenario, controllers):
+    out = tmp_path / f'{scenario}.json'
+    proc = run('--only', scenario, '--controllers', ','.join(controllers), '--json', out)
+    assert proc.returncode == 0, proc.stderr
+    return {r['controller']: r['metrics'] for r in json.loads(out.read_text())['runs']}
+
+
+def test_claim_ftdo_rejects_load_better_than_pi(tmp_path):
+    """Paper, Table 6 (600 r/min, 3 N m): BNTSMC+FTDO's speed fluctuation is the smallest."""
+    m = _fluctuations(tmp_path, 'load_600_3nm', ['pi', 'bntsmc_ftdo'])
+    for key in ('load_up_drop_rpm', 'load_down_rise_rpm'):
+        assert abs(m['bntsmc_ftdo'][key]) < abs(m['pi'][key])
