@@ -198,6 +198,10 @@ class DriveProtocol:
         """Resolution (scale factor) of a signal, in its SI unit."""
         return self._msg[message].get_signal_by_name(signal).scale
 
+    def signal_range(self, message: str, signal: str) -> tuple[float, float]:
+        """(minimum, maximum) a signal can carry, in its SI unit."""
+        return self._range[(message, signal)]
+
     def length(self, frame_id: int) -> int:
         """DLC of a frame of the protocol."""
         return self._by_id[frame_id].length

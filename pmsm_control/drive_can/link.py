@@ -1,0 +1,393 @@
+"""The bridge's CAN side without ROS: bus ownership, reception, watchdogs, transmission.
+
+``DriveLink`` owns one python-can bus and two threads:
+
+- the reader thread blocks in ``bus.recv``, decodes every frame, pairs the two
+  feedback frames of one inverter sample (SampleAssembler), checks the rolling
+  counter (CounterTracker) and hands each complete sample to ``on_sample`` right
+  there, in the reader thread, so that a sample reaches ROS without waiting for an
+  executor; it also reopens the bus with exponential backoff after a failure
+  (receive/send error, bus-off error frame, remote server gone);
+- the watchdog thread holds the drive disabled (a disable frame at once, then one
+  every ``command_timeout``) whenever commands must not reach it: the bridge is not
+  forwarding (lifecycle inactive), no valid command came within
+  ``command_timeout``, or no feedback came within ``feedback_timeout`` (the
+  controller would be flying blind). It does not depend on the ROS executor.
+
+Commands go out from the caller's thread (``command``), serialized with the
+watchdog's disable frames by one lock that also owns the command counter.
+Everything that happens is counted (``counters``) and summarized for
+/diagnostics by ``health()``.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Callable
+
+import can
+
+from pmsm_control.drive_can import bus as canbus
+from pmsm_control.drive_can.protocol import (COUNTER_MODULO, FAULT, STATE_NAMES, Command,
+                                             CounterError, CounterTracker, Current,
+                                             DriveProtocol, FrameLengthError, Motion, Sample,
+                                             SampleAssembler, Status, UnknownFrameError,
+                                             counter_delta, fault_names)
+
+OK, WARN, ERROR = 0, 1, 2          # diagnostic_msgs/DiagnosticStatus levels
+_RX_POLL = 0.05                    # s, reader wakes at least this often to see stop()
+_LATENCY_WINDOW = 5000             # latencies kept for the percentiles
+_RING = 1024                       # reception times kept, indexed by seq
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    interface: str = 'socketcan'
+    channel: str = 'vcan0'
+    bitrate: int = 1_000_000
+    command_timeout: float = 0.01        # s
+    feedback_timeout: float = 0.02       # s
+    reconnect_backoff_min: float = 0.1   # s, first wait before reopening the bus
+    reconnect_backoff_max: float = 2.0   # s, the wait doubles up to this
+
+
+COUNTER_NAMES = (
+    'rx_frames', 'tx_frames', 'samples', 'lost_samples', 'unknown_id', 'bad_length',
+    'duplicate_counter', 'stale_counter', 'unpaired_frames', 'counter_resyncs',
+    'samples_before_status', 'foreign_commands', 'error_frames', 'bus_failures',
+    'bus_reopens', 'tx_errors', 'tx_dropped_bus_down', 'commands', 'commands_dropped',
+    'disable_frames', 'command_timeouts', 'feedback_timeouts', 'commands_saturated')
+
+
+class DriveLink:
+    """See the module docstring. ``on_sample(seq, sample, status, t_rx)``; ``on_change()``
+    is called (from either thread) when the health summary changes level or message."""
+
+    def __init__(self, config: LinkConfig, protocol: DriveProtocol,
+                 on_sample: Callable[[int, Sample, Status, float], None],
+                 on_change: Callable[[], None] = lambda: None,
+                 clock: Callable[[], float] = time.monotonic):
+        canbus.check_bus_parameters(config.interface, config.channel, config.bitrate)
+        self.config = config
+        self.proto = protocol
+        self._on_sample = on_sample
+        self._on_change = on_change
+        self._clock = clock
+        self.counters = dict.fromkeys(COUNTER_NAMES, 0)
+        self._bus: can.BusABC | None = None
+        self._tx_lock = threading.Lock()
+        self._tx_counter = 0
+        self._tx_failed: str | None = None
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._assembler = SampleAssembler()
+        self._tracker = CounterTracker()
+        self._status_rejects = 0
+        self.status: Status | None = None
+        self.last_error = ''
+        self.bus_down_reason = 'not opened yet'
+        now = clock()
+        self._started = now
+        self._last_feedback = now
+        self._last_command = now
+        self._last_disable = -1e9
+        self.forwarding = False
+        self.feedback_timed_out = False
+        self.command_timed_out = False
+        self._last_seq_sent = -1
+        self._published_seq = -1
+        self._rx_time = [(-1, 0.0)] * _RING
+        self.latencies: deque[float] = deque(maxlen=_LATENCY_WINDOW)
+        self._health = (OK, '')
+
+    # ---- life cycle -----------------------------------------------------------------
+    def start(self) -> None:
+        """Try to open the bus now (failures are retried), start both threads."""
+        self._try_open()
+        for target, name in ((self._reader, 'can-reader'), (self._watchdog, 'can-watchdog')):
+            t = threading.Thread(target=target, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def stop(self) -> None:
+        """Send a disable frame (if the bus is up), stop the threads, close the bus."""
+        self.forwarding = False
+        self.send_disable()
+        self._stop.set()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(2.0)
+        with self._tx_lock:
+            canbus.close_bus(self._bus)
+            self._bus = None
+        self.bus_down_reason = 'closed'
+
+    @property
+    def bus_open(self) -> bool:
+        return self._bus is not None
+
+    def set_forwarding(self, on: bool) -> None:
+        """Lifecycle active (commands reach the drive) or not (drive held disabled)."""
+        self._last_command = self._clock()    # a fresh command_timeout from now
+        self.command_timed_out = False
+        self.forwarding = on
+        if not on:
+            self.send_disable()
+        self._notify()
+
+    # ---- transmission ---------------------------------------------------------------
+    def _send(self, encode: Callable[[int], tuple[int, bytes]]) -> bool:
+        with self._tx_lock:
+            bus = self._bus
+            if bus is None:
+                self.counters['tx_dropped_bus_down'] += 1
+                return False
+            msg = canbus.to_message(encode(self._tx_counter))
+            try:
+                bus.send(msg, timeout=0.01)
+            except Exception as exc:  # noqa: BLE001 - any backend failure means: bus down
+                self.counters['tx_errors'] += 1
+                self._tx_failed = f'send failed: {exc or type(exc).__name__}'
+                return False
+            self._tx_counter = (self._tx_counter + 1) % COUNTER_MODULO
+            self.counters['tx_frames'] += 1
+            return True
+
+    def send_disable(self) -> bool:
+        """One disable frame (enable 0, zero voltage)."""
+        self._last_disable = self._clock()
+        ok = self._send(lambda k: self.proto.disable_command(
+            k, max(self._published_seq, 0) % COUNTER_MODULO))
+        if ok:
+            self.counters['disable_frames'] += 1
+        return ok
+
+    def command(self, seq: float, u_d: float, u_q: float, enable: bool) -> str | None:
+        """Forward one /drive/command; returns None if sent, else why it was dropped."""
+        reason = self._check_command(seq)
+        if reason is None:
+            lo, hi = self.proto.signal_range('DriveCommand', 'u_d')
+            if not (lo <= u_d <= hi and lo <= u_q <= hi):
+                self.counters['commands_saturated'] += 1
+            answers = int(seq) % COUNTER_MODULO
+            try:
+                sent = self._send(lambda k: self.proto.encode_command(
+                    k, answers, u_d, u_q, enable, clamp=True))
+            except Exception as exc:  # noqa: BLE001 - SignalRangeError: NaN/inf voltage
+                reason = str(exc)
+            else:
+                if not sent:
+                    reason = 'bus down'
+        if reason is not None:
+            self.counters['commands_dropped'] += 1
+            return reason
+        now = self._clock()
+        self.counters['commands'] += 1
+        self._last_seq_sent = int(seq)
+        self._last_command = now
+        if self.command_timed_out:
+            self.command_timed_out = False
+            self._notify()
+        t_seq, t_rx = self._rx_time[int(seq) % _RING]
+        if t_seq == int(seq):
+            self.latencies.append(now - t_rx)
+        return None
+
+    def _check_command(self, seq: float) -> str | None:
+        if not self.forwarding:
+            return 'bridge not active'
+        if self.feedback_timed_out:
+            return 'no feedback from the drive'
+        if not float(seq).is_integer():
+            return f'seq {seq!r} is not an integer'
+        seq = int(seq)
+        if seq <= self._last_seq_sent:
+            return f'seq {seq} already answered (last {self._last_seq_sent})'
+        if seq > self._published_seq:
+            return f'seq {seq} answers no published sample (newest {self._published_seq})'
+        return None
+
+    # ---- reception ------------------------------------------------------------------
+    def _try_open(self) -> bool:
+        try:
+            bus = canbus.open_bus(self.config.interface, self.config.channel,
+                                  self.config.bitrate)
+        except canbus.BusOpenError as exc:
+            self.last_error = str(exc)
+            self.bus_down_reason = str(exc)
+            return False
+        with self._tx_lock:
+            self._bus = bus
+            self._tx_failed = None
+        self.bus_down_reason = ''
+        return True
+
+    def _fail(self, reason: str) -> None:
+        """The bus is unusable: close it; the reader reopens it with backoff."""
+        with self._tx_lock:
+            canbus.close_bus(self._bus)
+            self._bus = None
+        self.counters['bus_failures'] += 1
+        self.last_error = self.bus_down_reason = reason
+        self._assembler.reset()
+        self._notify()
+
+    def _reader(self) -> None:
+        backoff = self.config.reconnect_backoff_min
+        while not self._stop.is_set():
+            if self._bus is None:
+                if self._stop.wait(backoff):
+                    return
+                if self._try_open():
+                    self.counters['bus_reopens'] += 1
+                    backoff = self.config.reconnect_backoff_min
+                    self._notify()
+                else:
+                    backoff = min(2.0 * backoff, self.config.reconnect_backoff_max)
+                continue
+            if self._tx_failed:
+                self._fail(self._tx_failed)
+                continue
+            try:
+                msg = self._bus.recv(_RX_POLL)
+            except Exception as exc:  # noqa: BLE001 - remote server gone, socket error, ...
+                if not self._stop.is_set():
+                    self._fail(f'receive failed: {exc or type(exc).__name__}')
+                continue
+            if msg is not None:
+                self._handle(msg)
+
+    def _handle(self, msg: can.Message) -> None:
+        c = self.counters
+        c['rx_frames'] += 1
+        if msg.is_error_frame:
+            c['error_frames'] += 1
+            text, bus_off = canbus.describe_error_frame(msg)
+            self.last_error = f'error frame: {text}'
+            if bus_off:
+                self._fail('bus-off')
+            return
+        try:
+            frame = self.proto.decode(msg.arbitration_id, msg.data,
+                                      is_extended_id=msg.is_extended_id,
+                                      is_remote_frame=msg.is_remote_frame)
+        except UnknownFrameError:
+            c['unknown_id'] += 1
+            return
+        except FrameLengthError:
+            c['bad_length'] += 1
+            return
+        if isinstance(frame, (Motion, Current)):
+            before = self._assembler.unpaired
+            sample = self._assembler.add(frame)
+            c['unpaired_frames'] += self._assembler.unpaired - before
+            if sample is not None:
+                self._accept_sample(sample)
+        elif isinstance(frame, Status):
+            self._accept_status(frame)
+        elif isinstance(frame, Command):
+            c['foreign_commands'] += 1     # another controller on this bus
+
+    def _accept_status(self, status: Status) -> None:
+        # The status counter is the sample counter when it was taken: it may repeat
+        # (two changes within one sample) but must not go back, except after the
+        # inverter restarted (a few rejects in a row, as in CounterTracker).
+        prev = self.status
+        if prev is not None and counter_delta(status.counter, prev.counter) < 0:
+            self._status_rejects += 1
+            if self._status_rejects < self._tracker.resync_after:
+                self.counters['stale_counter'] += 1
+                return
+        self._status_rejects = 0
+        self.status = status
+        if prev is None or (prev.state, prev.faults) != (status.state, status.faults):
+            self._notify()
+
+    def _accept_sample(self, sample: Sample) -> None:
+        c = self.counters
+        resyncs = self._tracker.resyncs
+        try:
+            seq = self._tracker.update(sample.counter)
+        except CounterError as err:
+            self.counters[f'{err.kind}_counter'] += 1
+            return
+        c['counter_resyncs'] += self._tracker.resyncs - resyncs
+        c['lost_samples'] += self._tracker.gap
+        if self.status is None:
+            c['samples_before_status'] += 1   # state/u_dc unknown: not a full snapshot
+            return
+        t_rx = self._clock()
+        self._last_feedback = t_rx
+        if self.feedback_timed_out:
+            self.feedback_timed_out = False
+            self._notify()
+        self._rx_time[seq % _RING] = (seq, t_rx)
+        self._published_seq = seq
+        c['samples'] += 1
+        self._on_sample(seq, sample, self.status, t_rx)
+
+    # ---- watchdogs ------------------------------------------------------------------
+    def _watchdog(self) -> None:
+        cfg = self.config
+        period = max(min(cfg.command_timeout, cfg.feedback_timeout) / 4.0, 0.0005)
+        while not self._stop.wait(period):
+            self.check_watchdogs()
+
+    def check_watchdogs(self) -> None:
+        """One watchdog pass (the watchdog thread calls it every timeout/4)."""
+        cfg = self.config
+        now = self._clock()
+        if not self.feedback_timed_out and now - self._last_feedback > cfg.feedback_timeout:
+            self.feedback_timed_out = True
+            self.counters['feedback_timeouts'] += 1
+            self._tracker.reset()        # the next sample starts a new counter epoch
+            self._assembler.reset()
+            self._notify()
+        if self.forwarding and not self.command_timed_out and \
+                now - self._last_command > cfg.command_timeout:
+            self.command_timed_out = True
+            self.counters['command_timeouts'] += 1
+            self._notify()
+        hold = not self.forwarding or self.command_timed_out or self.feedback_timed_out
+        if hold and now - self._last_disable >= cfg.command_timeout:
+            self.send_disable()
+        self._notify_if_changed()
+
+    # ---- diagnostics ----------------------------------------------------------------
+    def health(self) -> tuple[int, str]:
+        """(level, message) of the bridge: the worst condition first."""
+        if self._bus is None:
+            return ERROR, f'CAN bus down: {self.bus_down_reason}'
+        if self.feedback_timed_out:
+            return ERROR, (f'feedback timeout: no sample from the drive for more than '
+                           f'{self.config.feedback_timeout * 1e3:g} ms; drive held disabled')
+        st = self.status
+        if st is not None and st.state == FAULT:
+            return ERROR, f'drive FAULT: {", ".join(fault_names(st.faults)) or "no bits"}'
+        if self.command_timed_out:
+            return WARN, (f'command timeout: no /drive/command for more than '
+                          f'{self.config.command_timeout * 1e3:g} ms; drive held disabled')
+        if self.counters['foreign_commands']:
+            return WARN, 'another node sends DriveCommand frames on this bus'
+        if not self.forwarding:
+            return OK, 'inactive: drive held disabled'
+        return OK, f'running, drive {STATE_NAMES.get(st.state, "?") if st else "state unknown"}'
+
+    def _notify(self) -> None:
+        self._notify_if_changed(force=True)
+
+    def _notify_if_changed(self, force: bool = False) -> None:
+        h = self.health()
+        if force or h != self._health:
+            self._health = h
+            self._on_change()
+
+    def latency_percentiles(self) -> tuple[float, float, float] | None:
+        """(p50, p99, max) [s] of sample reception -> command frame sent, or None."""
+        lat = sorted(self.latencies)
+        if not lat:
+            return None
+        n = len(lat)
+        return lat[n // 2], lat[min(n - 1, int(0.99 * n))], lat[-1]

@@ -1,0 +1,316 @@
+"""drive_bridge: the inverter's CAN frames <-> /drive/state and /drive/command.
+
+A lifecycle node (rclpy.lifecycle) over ``drive_can.link.DriveLink``:
+
+    unconfigured --configure--> inactive --activate--> active
+    configure   loads the DBC, opens the bus (retried with backoff if it fails),
+                starts the reader and watchdog threads; the drive is held disabled
+    activate    commands reach the drive; /drive/state is published
+    deactivate  disable frame, drive held disabled again
+    cleanup / shutdown   disable frame, bus closed
+
+With ``autostart`` (default) the node configures and activates itself, so that
+``ros2 run pmsm_control drive_bridge`` just works. SIGINT/SIGTERM send a disable
+frame before the process exits. One /drive/state per inverter sample (both
+feedback frames with the same counter, plus the latest DriveStatus), published
+from the CAN reader thread itself (no executor hop); seq is the unwrapped
+inverter counter, stamp the ROS time at reception. Each /drive/command becomes
+one DriveCommand frame whose ``answers`` is seq mod 256 (DESIGN.md, "Timing of
+one sample"). See docs/drive_bridge.md.
+
+    ros2 run pmsm_control drive_bridge --ros-args -p interface:=socketcan -p channel:=vcan0
+"""
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import threading
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import Node as LifecycleNode
+from rclpy.lifecycle import State, TransitionCallbackReturn
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64MultiArray
+
+from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError, check_number
+from pmsm_control.drive_can.bus import BusOpenError, check_bus_parameters
+from pmsm_control.drive_can.link import DriveLink, LinkConfig
+from pmsm_control.drive_can.protocol import (STATE_NAMES, DriveProtocol, ProtocolError,
+                                             Sample, Status, fault_names, status_word)
+from pmsm_control.drive_interface import COMMAND_TOPIC, STATE_TOPIC
+from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_QOS, DriveState, LayoutError,
+                                         pack_state, unpack_command)
+
+NODE_NAME = 'drive_bridge'
+_BUS_PARAMS = ('interface', 'channel', 'bitrate', 'dbc_file')
+_D, _I, _S, _B = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER,
+                  ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL)
+
+#: name -> (default, type, description, range); the defaults of config/drive_bridge.yaml
+PARAMETERS = {
+    'autostart': (True, _B, 'configure and activate at start-up', None),
+    'interface': ('socketcan', _S, 'python-can interface: socketcan, virtual, remote, ...', None),
+    'channel': ('vcan0', _S, 'can0/vcan0 (socketcan), ws://127.0.0.1:PORT/ (remote)', None),
+    'bitrate': (1_000_000, _I, 'bit/s (socketcan: set by `ip link`, only checked here)',
+                (10_000, 1_000_000)),
+    'dbc_file': ('', _S, 'protocol DBC; empty: the installed config/pmsm_drive.dbc', None),
+    'command_timeout': (0.01, _D, 's without a valid /drive/command before the drive is '
+                        'held disabled', (0.001, 1.0)),
+    'feedback_timeout': (0.02, _D, 's without an inverter sample before the bridge reports '
+                         'a fault and holds the drive disabled', (0.001, 1.0)),
+    'reconnect_backoff_min': (0.1, _D, 's before the first attempt to reopen a failed bus',
+                              (0.01, 10.0)),
+    'reconnect_backoff_max': (2.0, _D, 's, longest wait between reopen attempts (doubles)',
+                              (0.01, 60.0)),
+    'diagnostics_period': (1.0, _D, 's between /diagnostics reports (and on every change)',
+                           (0.05, 60.0)),
+}
+
+
+def _descriptor(name: str) -> ParameterDescriptor:
+    default, ptype, text, rng = PARAMETERS[name]
+    d = ParameterDescriptor(name=name, type=ptype, description=text)
+    if rng and ptype == _D:
+        d.floating_point_range = [FloatingPointRange(from_value=rng[0], to_value=rng[1])]
+    elif rng and ptype == _I:
+        d.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=1)]
+    return d
+
+
+def link_config(values: dict) -> LinkConfig:
+    """LinkConfig from parameter values; ConfigError names the bad parameter."""
+    for key in ('command_timeout', 'feedback_timeout', 'reconnect_backoff_min',
+                'reconnect_backoff_max', 'diagnostics_period'):
+        lo, hi = PARAMETERS[key][3]
+        check_number(key, values[key], minimum=lo, maximum=hi)
+    if values['reconnect_backoff_max'] < values['reconnect_backoff_min']:
+        raise ConfigError('reconnect_backoff_max', 'must be >= reconnect_backoff_min')
+    try:
+        check_bus_parameters(values['interface'], values['channel'], values['bitrate'])
+    except BusOpenError as exc:
+        # A missing SocketCAN interface may appear later (adapter plugged in): retried.
+        if 'no network interface' not in str(exc):
+            raise ConfigError('interface/channel/bitrate', str(exc)) from None
+    return LinkConfig(**{k: values[k] for k in LinkConfig.__dataclass_fields__})
+
+
+class DriveBridge(LifecycleNode):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        for name, (default, *_rest) in PARAMETERS.items():
+            self.declare_parameter(name, default, _descriptor(name))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.link: DriveLink | None = None
+        self.proto: DriveProtocol | None = None
+        self._state_pub = None
+        self._active = False
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._diag_lock = threading.Lock()
+        self._cmd_sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC,
+                                                 self._on_command, LOOP_QOS)
+        self._diag_timer = None
+        self.bad_commands = 0
+        self.last_command_drop = ''
+
+    # ---- parameters -----------------------------------------------------------------
+    def values(self) -> dict:
+        return {name: self.get_parameter(name).value for name in PARAMETERS}
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        values = self.values()
+        for p in params:
+            if p.name in _BUS_PARAMS and self.link is not None:
+                return SetParametersResult(successful=False, reason=(
+                    f'{p.name}: takes effect at configure; deactivate and clean up first'))
+            values[p.name] = p.value
+        try:
+            link_config(values)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if self.link is not None:   # timeouts: take effect now
+            self.link.config = link_config(values)
+        return SetParametersResult(successful=True)
+
+    # ---- lifecycle ------------------------------------------------------------------
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        try:
+            cfg = link_config(self.values())
+            self.proto = DriveProtocol(self.get_parameter('dbc_file').value or None)
+        except (ConfigError, ProtocolError) as exc:
+            self.get_logger().error(f'configure failed: {exc}')
+            self.config_error = str(exc)
+            return TransitionCallbackReturn.FAILURE
+        self._state_pub = self.create_lifecycle_publisher(Float64MultiArray, STATE_TOPIC,
+                                                          LOOP_QOS)
+        self.link = DriveLink(cfg, self.proto, self._on_sample, self._publish_diagnostics)
+        self.link.start()
+        if self.link.bus_open:
+            self.get_logger().info(f'CAN bus {cfg.interface}:{cfg.channel} open '
+                                   f'(DBC {self.proto.path})')
+        else:
+            self.get_logger().error(f'{self.link.bus_down_reason}; retrying with backoff')
+        period = self.get_parameter('diagnostics_period').value
+        self._diag_timer = self.create_timer(period, self._publish_diagnostics)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        self._active = True
+        self.link.set_forwarding(True)
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        self._active = False
+        self.link.set_forwarding(False)
+        return super().on_deactivate(state)
+
+    def _close(self) -> None:
+        self._active = False
+        if self.link is not None:
+            self.link.stop()
+            self._publish_diagnostics()
+            self.link = None
+        if self._diag_timer is not None:
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = None
+        if self._state_pub is not None:
+            self.destroy_lifecycle_publisher(self._state_pub)
+            self._state_pub = None
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        self._close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        self._close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: State) -> TransitionCallbackReturn:
+        self._close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def emergency_disable(self) -> None:
+        """Signal path: a disable frame now, whatever the lifecycle state."""
+        if self.link is not None:
+            self.link.forwarding = False
+            self.link.send_disable()
+
+    # ---- data path ------------------------------------------------------------------
+    def _on_sample(self, seq: int, s: Sample, st: Status, t_rx: float) -> None:
+        """Reader thread: one consistent inverter sample -> one /drive/state."""
+        pub = self._state_pub
+        if pub is None or not self._active:
+            return
+        stamp = self.get_clock().now().nanoseconds * 1e-9
+        pub.publish(pack_state(DriveState(float(seq), stamp, s.omega, s.theta, s.i_d, s.i_q,
+                                          st.u_dc, float(status_word(st.state, st.faults)))))
+
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        link = self.link
+        if link is None:
+            return
+        try:
+            cmd = unpack_command(msg)
+        except LayoutError as exc:
+            self._bad_command(str(exc))
+            return
+        if not (math.isfinite(cmd.u_d) and math.isfinite(cmd.u_q) and math.isfinite(cmd.seq)):
+            self._bad_command(f'non-finite command {tuple(cmd)}')
+            return
+        if cmd.enable not in (0.0, 1.0):
+            self._bad_command(f'enable must be 0.0 or 1.0, got {cmd.enable!r}')
+            return
+        reason = link.command(cmd.seq, cmd.u_d, cmd.u_q, cmd.enable == 1.0)
+        if reason is not None:
+            self.last_command_drop = reason
+
+    def _bad_command(self, reason: str) -> None:
+        """A /drive/command that cannot be used: counted, dropped (the watchdog runs on)."""
+        self.bad_commands += 1
+        self.last_command_drop = reason
+        self.get_logger().warning(f'/drive/command dropped: {reason}',
+                                  throttle_duration_sec=1.0)
+
+    # ---- diagnostics ----------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        link = self.link
+        with self._diag_lock:
+            msg = DiagnosticArray()
+            msg.header.stamp = self.get_clock().now().to_msg()
+            status = DiagnosticStatus(name=f'{NODE_NAME}: CAN drive link',
+                                      hardware_id=self.get_parameter('channel').value)
+            values = {'lifecycle': 'active' if self._active else
+                      ('inactive' if link else 'unconfigured'),
+                      'bad_commands': self.bad_commands,
+                      'last_command_drop': self.last_command_drop}
+            if link is None:
+                status.level, status.message = DiagnosticStatus.STALE, 'not configured'
+            else:
+                level, text = link.health()
+                status.level, status.message = bytes([level]), text
+                values.update(link.counters)
+                values['bus_open'] = link.bus_open
+                values['last_error'] = link.last_error
+                st = link.status
+                if st is not None:
+                    values.update(drive_state=STATE_NAMES.get(st.state, str(st.state)),
+                                  drive_faults=','.join(fault_names(st.faults)) or 'none',
+                                  u_dc=f'{st.u_dc:.2f}')
+                lat = link.latency_percentiles()
+                if lat is not None:
+                    values.update(latency_p50_ms=f'{lat[0] * 1e3:.3f}',
+                                  latency_p99_ms=f'{lat[1] * 1e3:.3f}',
+                                  latency_max_ms=f'{lat[2] * 1e3:.3f}')
+            status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+            msg.status = [status]
+            try:
+                self._diag_pub.publish(msg)
+            except Exception:  # noqa: BLE001 - context already shut down at exit
+                pass
+
+
+def main(args=None) -> int:
+    """Entry point (``ros2 run pmsm_control drive_bridge``); exits 2 on bad parameters."""
+    # Own signal handling: the disable frame must go out before rclpy shuts down.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node = DriveBridge()
+    # SingleThreadedExecutor, not rclpy.experimental.EventsExecutor: with rclpy 7.1.6
+    # the EventsExecutor stalls when other threads publish (the CAN reader publishes
+    # /drive/state, the watchdog /diagnostics; measured, docs/drive_bridge.md). The
+    # latency-critical state path does not go through the executor anyway.
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    code = 0
+    if node.get_parameter('autostart').value:
+        node.trigger_configure()
+        if node.link is None:
+            print(f'error: {getattr(node, "config_error", "configure failed")}',
+                  file=sys.stderr)
+            code = EXIT_BAD_INPUT
+            stop.set()
+        else:
+            node.trigger_activate()
+    try:
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        node.emergency_disable()
+        if node._state_machine.current_state[1] in ('unconfigured', 'inactive', 'active'):
+            node.trigger_shutdown()          # on_shutdown: disable frame again, bus closed
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
