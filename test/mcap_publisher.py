@@ -34,20 +34,24 @@ def main() -> int:
     ap.add_argument('--subscribers', type=int, default=1)
     ap.add_argument('--topics', default='all')
     ap.add_argument('--timeout', type=float, default=60.0)
+    ap.add_argument('--depth', type=int, default=0,
+                    help='reliable keep-last depth for every publisher (0: the QoS of '
+                         'ros_msgs.py, e.g. depth 1 on /drive/state)')
     args = ap.parse_args()
     rclpy.init()
     node = rclpy.create_node('mcap_test_publisher')
     from std_msgs.msg import Float64, Float64MultiArray
     wanted = None if args.topics == 'all' else set(args.topics.split(','))
+    deep = ros_msgs._qos(args.depth) if args.depth else None
     pubs = {}
     for topic, qos in FLOAT_TOPICS.items():
-        pubs[topic] = node.create_publisher(Float64, topic, qos)
+        pubs[topic] = node.create_publisher(Float64, topic, deep or qos)
     pubs['/drive/state'] = node.create_publisher(Float64MultiArray, '/drive/state',
-                                                 ros_msgs.LOOP_QOS)
+                                                 deep or ros_msgs.LOOP_QOS)
     pubs['/drive/command'] = node.create_publisher(Float64MultiArray, '/drive/command',
-                                                   ros_msgs.LOOP_QOS)
+                                                   deep or ros_msgs.LOOP_QOS)
     pubs['/diagnostics'] = node.create_publisher(DiagnosticArray, '/diagnostics',
-                                                 ros_msgs.DIAGNOSTICS_QOS)
+                                                 deep or ros_msgs.DIAGNOSTICS_QOS)
     if wanted is not None:
         for topic in list(pubs):
             if topic not in wanted:

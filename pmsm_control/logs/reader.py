@@ -140,9 +140,10 @@ class McapFile:
     def _truncated(self, pos: int, why: str) -> None:
         self.truncated_at = pos
         self.warnings.append(
-            f'{self.path}: {why} at byte {pos} of {self.size}; read up to the last complete '
-            f'chunk ({self.chunks} chunks, {self.messages_read} messages); the rest is lost '
-            f'(the recorder was probably killed: see docs/mcap.md, "Recovering")')
+            f'{self.path}: truncated ({why} at byte {pos} of {self.size}); read up to the '
+            f'last complete chunk ({self.chunks} chunks, {self.messages_read} messages); '
+            'the rest is lost (the recorder was probably killed: see docs/mcap.md, '
+            '"Recovering")')
 
     def messages(self) -> Iterator[tuple[int, int, int, int, object, int, int]]:
         """Yield (channel_id, log_time, publish_time, sequence, buf, start, end).

@@ -15,9 +15,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from mcap.writer import CompressionType, Writer
-
 from pmsm_control.config_errors import exit_on_config_error
+from pmsm_control.logs.mcapfile import McapFileWriter
 from pmsm_control.logs.reader import McapFile, log_files
 from pmsm_control.logs.writer import LIBRARY, BagWriter, TopicInfo, _FileStats
 
@@ -36,8 +35,8 @@ def recover_file(src: Path, dst: Path) -> tuple[int, list[str]]:
     """Write a finished copy of ``src`` to ``dst``; return (messages, warnings)."""
     mf = McapFile(src)
     out = open(dst, 'wb')
-    writer = Writer(out, compression=CompressionType.ZSTD)
-    writer.start(profile=mf.profile or 'ros2', library=f'{LIBRARY} (recovered)')
+    writer = McapFileWriter(out, profile=mf.profile or 'ros2',
+                            library=f'{LIBRARY} (recovered)')
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
     count = 0
@@ -50,11 +49,13 @@ def recover_file(src: Path, dst: Path) -> tuple[int, list[str]]:
                 sid = 0
                 if ch.schema is not None:
                     if ch.schema.id not in schema_ids:
-                        schema_ids[ch.schema.id] = writer.register_schema(
-                            ch.schema.name, ch.schema.encoding, ch.schema.data)
+                        schema_ids[ch.schema.id] = len(schema_ids) + 1
+                        writer.add_schema(schema_ids[ch.schema.id], ch.schema.name,
+                                          ch.schema.encoding, ch.schema.data)
                     sid = schema_ids[ch.schema.id]
-                channel_ids[cid] = writer.register_channel(ch.topic, ch.message_encoding,
-                                                           sid, ch.metadata)
+                channel_ids[cid] = len(channel_ids) + 1
+                writer.add_channel(channel_ids[cid], sid, ch.topic, ch.message_encoding,
+                                   ch.metadata)
             writer.add_message(channel_ids[cid], log_time, bytes(buf[start:end]), pub_time,
                                seq)
             count += 1

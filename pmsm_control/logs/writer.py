@@ -12,15 +12,15 @@ open it. Each file has (rosbag2_storage_mcap/src/mcap_storage.cpp):
   ``topic_type_hash`` (RIHS01);
 - messages with log time = receive time, publish time = the publisher's source time;
 - chunks compressed with zstd: rosbag2's default (mcap::McapWriterOptions keeps the
-  C++ library's Compression::Zstd), and the ``mcap`` Python package declares both
-  ``zstandard`` and ``lz4`` as dependencies, so zstd costs nothing extra; lz4 is
-  available as an option for the lowest CPU per message;
+  C++ library's Compression::Zstd, level Default = 1), and the ``mcap`` Python
+  package already depends on both ``zstandard`` and ``lz4``, so zstd needs nothing
+  extra; lz4 (``compression: lz4``) is there for the least CPU per chunk;
 - a metadata record ``rosbag2`` with ``serialized_metadata`` (the bag metadata YAML),
   a summary with statistics, chunk indexes and message indexes.
 
-Crash safety: every chunk is a self-contained record (it carries the schema and
-channel records it needs), so a file cut anywhere still holds every chunk written
-before the cut. ``flush()`` closes the current chunk; the recorder calls it at
+Crash safety: schema and channel records are written (and flushed) at the top level
+before any chunk that uses them, and each chunk is one record, so a file cut
+anywhere still holds every chunk written before the cut. ``flush()`` closes the current chunk; the recorder calls it at
 least every ``chunk_interval`` seconds, bounding what a SIGKILL can lose.
 No rclpy here: QoS and type hashes arrive as plain values from the node.
 """
@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
-from mcap.writer import CompressionType, Writer
 
+from pmsm_control.logs.mcapfile import McapFileWriter
 from pmsm_control.logs.msgdefs import msg_definition
 
 ROS_DISTRO = 'jazzy'
@@ -41,18 +41,13 @@ BAG_VERSION = 9                      # rosbag2 metadata version written by Jazzy
 DEFAULT_CHUNK_SIZE = 768 * 1024      # rosbag2 / libmcap default chunk size [bytes]
 INFINITE_NS = 2 ** 63 - 1            # RMW_DURATION_INFINITE in nanoseconds
 
-COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
-               'none': CompressionType.NONE}
+COMPRESSION = ('zstd', 'lz4', 'none')
 
 try:
     from importlib.metadata import version as _version
     LIBRARY = f'pmsm_control {_version("pmsm_control")}'
 except Exception:  # noqa: BLE001 - running from a source tree
     LIBRARY = 'pmsm_control'
-try:
-    LIBRARY += f'; mcap-python {_version("mcap")}'
-except Exception:  # noqa: BLE001
-    pass
 
 # rmw_qos_*_policy_to_str() names, indexed by the rmw enum value (rosbag2 qos.cpp, v9).
 _HISTORY = ('system_default', 'keep_last', 'keep_all', 'unknown')
@@ -136,7 +131,7 @@ class BagWriter:
                  max_file_duration: float = 0.0, chunk_size: int = DEFAULT_CHUNK_SIZE,
                  compression: str = 'zstd'):
         if compression not in COMPRESSION:
-            raise ValueError(f'compression must be one of {sorted(COMPRESSION)}, '
+            raise ValueError(f'compression must be one of {list(COMPRESSION)}, '
                              f'got {compression!r}')
         self.bag_dir = Path(bag_dir)
         self.name = self.bag_dir.name
@@ -150,7 +145,7 @@ class BagWriter:
         self.files: list[_FileStats] = []
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._writer: Writer | None = None
+        self._writer: McapFileWriter | None = None
         self._stream = None
         self._open_file()
 
@@ -158,9 +153,10 @@ class BagWriter:
     def _open_file(self) -> None:
         path = self.bag_dir / f'{self.name}_{len(self.files)}.mcap'
         self._stream = open(path, 'wb')
-        self._writer = Writer(self._stream, chunk_size=self.chunk_size,
-                              compression=COMPRESSION[self.compression])
-        self._writer.start(profile='ros2', library=LIBRARY)
+        self._last_tell = 0
+        self._writer = McapFileWriter(self._stream, profile='ros2', library=LIBRARY,
+                                      compression=self.compression,
+                                      chunk_size=self.chunk_size)
         self._stream.flush()
         self.files.append(_FileStats(path))
         self._schemas.clear()
@@ -180,12 +176,15 @@ class BagWriter:
         if topic.type not in self._schemas:
             text = topic.definition if topic.definition is not None \
                 else msg_definition(topic.type)
-            self._schemas[topic.type] = self._writer.register_schema(
-                topic.type, 'ros2msg', text.encode())
-        self._channels[topic.name] = self._writer.register_channel(
-            topic.name, 'cdr', self._schemas[topic.type],
-            {'offered_qos_profiles': qos_yaml(topic.offered_qos),
-             'topic_type_hash': topic.type_hash})
+            self._schemas[topic.type] = len(self._schemas) + 1
+            self._writer.add_schema(self._schemas[topic.type], topic.type, 'ros2msg',
+                                    text.encode())
+        self._channels[topic.name] = len(self._channels) + 1
+        self._writer.add_channel(self._channels[topic.name], self._schemas[topic.type],
+                                 topic.name, 'cdr',
+                                 {'offered_qos_profiles': qos_yaml(topic.offered_qos),
+                                  'topic_type_hash': topic.type_hash})
+        self._stream.flush()   # schema and channel on disk before any chunk using them
 
     def split(self) -> None:
         """Close the current file (finished) and continue in the next one."""
@@ -214,6 +213,9 @@ class BagWriter:
             current = self.files[-1]
         self._writer.add_message(self._channels[topic], log_time_ns, data,
                                  publish_time_ns or log_time_ns, sequence & 0xFFFFFFFF)
+        if self._writer.tell() != self._last_tell:   # a chunk was closed (chunk_size)
+            self._last_tell = self._writer.tell()
+            self._check_size()
         if current.start_ns is None:
             current.start_ns = log_time_ns
         current.start_ns = min(current.start_ns, log_time_ns)
@@ -224,7 +226,11 @@ class BagWriter:
     def flush(self) -> None:
         """Close the chunk in progress (if any) and hand it to the OS; split by size."""
         self._writer.flush()
-        if self.max_file_size and self._stream.tell() >= self.max_file_size \
+        self._last_tell = self._writer.tell()
+        self._check_size()
+
+    def _check_size(self) -> None:
+        if self.max_file_size and self._writer.tell() >= self.max_file_size \
                 and self.files[-1].count:
             self.split()
 

@@ -4,21 +4,23 @@ Wiring: for each topic in ``topics`` the node waits for a publisher to appear in
 graph, takes its type and RIHS01 type hash from ``get_publishers_info_by_topic``,
 subscribes *raw* (serialized CDR bytes, no deserialization cost) with a QoS that
 matches every publisher (reliable if all offer reliable, as rosbag2 adapts it) and a
-deep keep-last queue, and hands each message to a writer thread. The executor thread
-only enqueues; the writer thread owns the BagWriter (logs/writer.py), closes a chunk
-at least every ``chunk_interval`` s (so a SIGKILL loses at most that much) and splits
-files by size/duration. SIGINT, SIGTERM and node shutdown drain the queue and finish
-the file (summary, indexes, metadata.yaml).
+deep keep-last queue. A callback only appends (receive time, bytes) to a deque; the
+main loop alternates ``spin_once`` with writing what is queued (logs/writer.py), so
+one thread does everything: a separate writer thread was tried and starved the
+executor (each callback has to re-take the GIL from a busy writer, up to the 5 ms
+switch interval each time: 1-2 s stalls and lost messages at 9 topics x 1 kHz).
+A chunk is closed at least every ``chunk_interval`` s (what a SIGKILL can lose at
+most), files are split by size/duration. SIGINT, SIGTERM and node shutdown take
+what DDS already delivered, then finish the file (summary, indexes, metadata.yaml).
 
 ``mcap_recorder --recover PATH`` (no ROS needed) turns the unfinished files of a
 killed recording into finished ones (logs/recover.py).
 """
 from __future__ import annotations
 
+import collections
 import datetime
 import importlib
-import itertools
-import queue
 import signal
 import sys
 import threading
@@ -28,7 +30,6 @@ from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError, check_number
 
 DEFAULT_TOPICS = ['/speed', '/d1_hat', '/iq', '/speed_ref', '/id', '/drive/state',
                   '/drive/command', '/diagnostics', '/load_torque']
-_STOP = object()
 DRAIN_S = 0.5   # s, longest time spent taking already-delivered messages at shutdown
 
 
@@ -104,9 +105,8 @@ def _make_node():
             except OSError as exc:
                 raise ConfigError('output', f"cannot create {p['output']} "
                                   f'({exc.strerror})') from None
-            self.queue: queue.SimpleQueue = queue.SimpleQueue()
+            self.queue: collections.deque = collections.deque()
             self.received = 0   # written (writer thread)
-            self.taken = 0      # taken from DDS (executor thread)
             self.error: str | None = None
             self.subs = {}
             self._reliable = {True: ReliabilityPolicy.RELIABLE,
@@ -117,9 +117,8 @@ def _make_node():
                 history=HistoryPolicy.KEEP_LAST, depth=self.depth,
                 reliability=self._reliable[reliable], durability=self._durable[durable])
             self._topic_info = TopicInfo
-            self.thread = threading.Thread(target=self._write_loop, name='mcap-writer',
-                                           daemon=True)
-            self.thread.start()
+            self._seq: dict[str, int] = {}
+            self._next_flush = time.monotonic() + self.chunk_interval
             self.timer = self.create_timer(period, self._discover)
             self.get_logger().info(f'recording {self.topics} into {self.writer.bag_dir}/')
 
@@ -150,17 +149,15 @@ def _make_node():
                                for i in infos)
                 durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
                               for i in infos)
-                self.queue.put(info)     # declared on the writer thread before any message
-                put = self.queue.put
+                self.queue.append(info)   # declared on the writer thread before any message
+                append, clock = self.queue.append, time.time_ns
 
                 # One-argument callback: rclpy's EventsExecutor cannot pass message info
                 # (SystemError in 7.1.6), so the log time is taken here, as rosbag2 takes
-                # node->now() in its callback; publish time = log time.
-                clock, seq = time.time_ns, itertools.count(1)
-
-                def on_message(data, topic=topic, clock=clock, seq=seq):
-                    put((topic, clock(), next(seq), data))
-                    self.taken += 1
+                # node->now() in its callback; publish time = log time. The callback only
+                # appends (deque.append is atomic): 1 kHz x 9 topics leaves no CPU to spare.
+                def on_message(data, topic=topic):
+                    append((topic, clock(), data))
                 self.subs[topic] = self.create_subscription(
                     cls, topic, on_message, self._qos(reliable, durable), raw=True)
                 self.get_logger().info(f'{topic}: recording {types[0]} '
@@ -168,53 +165,40 @@ def _make_node():
             if all(t in self.subs for t in self.topics):
                 self.timer.cancel()   # every topic found: stop polling the graph
 
-        def _write_loop(self) -> None:
-            """Writer thread: the only user of self.writer."""
-            w, q, get = self.writer, self.queue, self.queue.get
-            next_flush = time.monotonic() + self.chunk_interval
+        def write_pending(self) -> None:
+            """Write what the callbacks queued; close a chunk every chunk_interval."""
+            w, q = self.writer, self.queue
+            seq = self._seq
             try:
-                while True:
-                    try:
-                        item = get(timeout=max(0.0, next_flush - time.monotonic()))
-                    except queue.Empty:
-                        item = None
-                    while item is not None:
-                        if item is _STOP:
-                            return
-                        if isinstance(item, tuple):
-                            w.write(item[0], item[1], item[3], item[1], item[2])
-                            self.received += 1
-                        else:
-                            w.add_topic(item)
-                        try:
-                            item = q.get_nowait()
-                        except queue.Empty:
-                            item = None
-                    if time.monotonic() >= next_flush:
-                        w.flush()     # a complete chunk on disk at least every interval
-                        next_flush = time.monotonic() + self.chunk_interval
+                while q:
+                    item = q.popleft()
+                    if type(item) is tuple:
+                        n = seq[item[0]] = seq.get(item[0], 0) + 1
+                        w.write(item[0], item[1], item[2], item[1], n)
+                        self.received += 1
+                    else:
+                        w.add_topic(item)
+                now = time.monotonic()
+                if now >= self._next_flush:
+                    w.flush()     # a complete chunk on disk at least every interval
+                    self._next_flush = now + self.chunk_interval
             except Exception as exc:  # noqa: BLE001 - e.g. disk full: stop, say why
                 self.error = f'writing {w.bag_dir} failed: {exc}'
+
+        @property
+        def taken(self) -> int:
+            """Messages taken from DDS so far (written or queued)."""
+            return self.received + len(self.queue)
 
         def finish(self) -> None:
             """Stop receiving, write what is queued, finish the file."""
             for sub in self.subs.values():
                 if sub is not None:
                     self.destroy_subscription(sub)
-            self.queue.put(_STOP)
-            self.thread.join()
+            self.write_pending()
             if self.error is not None:
                 self.get_logger().error(self.error)
                 return
-            # Anything enqueued after _STOP (a callback already running) is still written.
-            while True:
-                try:
-                    item = self.queue.get_nowait()
-                except queue.Empty:
-                    break
-                if isinstance(item, tuple) and self.error is None:
-                    self.writer.write(item[0], item[1], item[3], item[1], item[2])
-                    self.received += 1
             self.writer.close()
             counts = ', '.join(f'{t} {n}' for t, n in self.writer.counts.items())
             self.get_logger().info(
@@ -256,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
     # executors; it does not run timers when spun from a second thread).
     try:
         while not stop.is_set() and node.error is None and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.05)
+            node.write_pending()
         # Take what DDS has already delivered before unsubscribing: spin on until no
         # message arrived for 0.1 s (at most DRAIN_S).
         deadline, last = time.monotonic() + DRAIN_S, -1
@@ -265,6 +250,7 @@ def main(argv: list[str] | None = None) -> int:
             end = time.monotonic() + 0.1
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.02)
+                node.write_pending()
     except (ExternalShutdownException, KeyboardInterrupt):
         pass   # the context was shut down (node shutdown): finish all the same
     executor.shutdown(timeout_sec=2.0)

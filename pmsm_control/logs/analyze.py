@@ -1,0 +1,230 @@
+"""analyze: the offline simulator's metrics, plots and CSV traces, from recorded logs.
+
+    analyze LOG [LOG2 ...] [--json OUT] [--plots DIR] [--csv DIR]
+
+LOG is a bag directory (``mcap_recorder`` or ``ros2 bag record -s mcap``) or one
+``.mcap`` file. The trace is rebuilt on the time base of ``/speed`` (or, without it,
+the omega of ``/drive/state``), times are log (receive) times:
+
+- ``speed_ref``, ``load_torque``, ``i_q``, ``i_d``, ``d1_hat``, ``u_d``, ``u_q``: the
+  last message at or before each speed sample (zero-order hold: a setpoint holds
+  until the next one); ``i_q``/``i_d`` from ``/iq``/``/id`` or else ``/drive/state``,
+  ``u_d``/``u_q`` from ``/drive/command``;
+- the trace starts at the first ``/speed_ref`` message (the commanded setpoint is
+  unknown before it); ``load_torque`` is 0 before its first message, so publish the
+  initial load before the setpoint for a run that starts loaded;
+- metrics: ``pmsm_control.experiments.metrics.compute_metrics`` (the one metrics
+  module, events found from the signals), so a log and a simulation of the same
+  scenario are compared with the same definitions.
+
+Bad input (missing file, not MCAP, no /speed_ref or no speed) prints one
+``error: ...`` line and exits 2; a truncated file is read up to its last complete
+chunk with a ``warning: ...`` line.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from pmsm_control.config_errors import ConfigError, exit_on_config_error
+from pmsm_control.drive_interface import C, COMMAND_LABEL, COMMAND_TOPIC, S, STATE_LABEL, \
+    STATE_TOPIC
+from pmsm_control.logs.reader import Log, read_log
+from pmsm_control.units import RPM_PER_RAD_S
+
+NEEDED = ('/speed', '/speed_ref', '/load_torque', '/iq', '/id', '/d1_hat', STATE_TOPIC,
+          COMMAND_TOPIC)
+
+
+def _zoh(t_ns: np.ndarray, values: np.ndarray, base_ns: np.ndarray, before=np.nan):
+    """Values held from each message until the next, sampled at ``base_ns``."""
+    idx = np.searchsorted(t_ns, base_ns, side='right') - 1
+    out = np.where(idx >= 0, values[np.clip(idx, 0, None)], before)
+    return out.astype(float)
+
+
+def _array_column(log: Log, topic: str, label: str, index: int):
+    s = log.series.get(topic)
+    if s is None or s.count == 0 or not isinstance(s.values, np.ndarray) or s.values.ndim != 2:
+        return None
+    if s.label != label:
+        raise ConfigError(f'{log.path}: {topic}', f'layout label {s.label!r}, expected '
+                          f'{label!r} (drive_interface.py)')
+    return s.t_ns, s.values[:, index]
+
+
+def _scalar(log: Log, topic: str):
+    s = log.series.get(topic)
+    if s is None or s.count == 0 or not isinstance(s.values, np.ndarray) or s.values.ndim != 1:
+        return None
+    return s.t_ns, s.values
+
+
+def trace_from_log(log: Log) -> dict[str, np.ndarray]:
+    """The trace columns (simulate.TRACE_COLUMNS; NaN where the log lacks a topic)."""
+    speed = _scalar(log, '/speed') or _array_column(log, STATE_TOPIC, STATE_LABEL, S['omega'])
+    if speed is None:
+        raise ConfigError(log.path, 'no speed in the log (needs /speed or /drive/state); '
+                          f'topics: {sorted(log.counts) or "none"}')
+    ref = _scalar(log, '/speed_ref')
+    if ref is None:
+        raise ConfigError(log.path, 'no /speed_ref messages (std_msgs/Float64) in the log; '
+                          f'topics: {sorted(log.counts) or "none"}')
+    base = speed[0][speed[0] >= ref[0][0]]
+    if len(base) < 2:
+        raise ConfigError(log.path, 'fewer than 2 speed samples after the first /speed_ref')
+    keep = speed[0] >= ref[0][0]
+    cols = {'t': (base - ref[0][0]) * 1e-9,
+            'speed_ref': _zoh(*ref, base),
+            'speed': speed[1][keep].astype(float)}
+    load = _scalar(log, '/load_torque')
+    cols['load_torque'] = _zoh(*load, base, before=0.0) if load else np.zeros(len(base))
+    sources = {
+        'i_q': _scalar(log, '/iq') or _array_column(log, STATE_TOPIC, STATE_LABEL, S['i_q']),
+        'i_d': _scalar(log, '/id') or _array_column(log, STATE_TOPIC, STATE_LABEL, S['i_d']),
+        'd1_hat': _scalar(log, '/d1_hat'),
+        'u_d': _array_column(log, COMMAND_TOPIC, COMMAND_LABEL, C['u_d']),
+        'u_q': _array_column(log, COMMAND_TOPIC, COMMAND_LABEL, C['u_q']),
+    }
+    for name, src in sources.items():
+        cols[name] = _zoh(*src, base) if src else np.full(len(base), np.nan)
+    return cols
+
+
+def analyze_log(path: str) -> dict:
+    """Read one log; return {'path', 'trace', 'metrics', 'counts', 'warnings', ...}."""
+    from pmsm_control.experiments.metrics import compute_metrics
+
+    log = read_log(path, topics=NEEDED)
+    trace = trace_from_log(log)
+    metrics = compute_metrics(trace['t'], trace['speed_ref'], trace['speed'],
+                              trace['load_torque'])
+    return {'path': str(path), 'trace': trace, 'metrics': metrics, 'counts': log.counts,
+            'duration_s': float(trace['t'][-1]), 'warnings': log.warnings,
+            'files': log.files}
+
+
+def _names(paths: list[str]) -> list[str]:
+    names = []
+    for p in paths:
+        base = Path(p.rstrip('/')).name
+        base = base[:-5] if base.endswith('.mcap') else base
+        name, i = base, 2
+        while name in names:
+            name, i = f'{base}_{i}', i + 1
+        names.append(name)
+    return names
+
+
+def format_table(names: list[str], results: list[dict]) -> str:
+    from pmsm_control.experiments.metrics import METRIC_KEYS
+    from pmsm_control.experiments.report import fmt_value
+
+    rows = [['metric', *names]]
+    for key in METRIC_KEYS:
+        rows.append([key, *[fmt_value(key, r['metrics'][key]) for r in results]])
+    rows.append(['duration_s', *[f"{r['duration_s']:.3f}" for r in results]])
+    rows.append(['speed_samples', *[str(len(r['trace']['t'])) for r in results]])
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    lines = ['  '.join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in
+                       enumerate(zip(row, widths))) for row in rows]
+    lines.insert(1, '  '.join('-' * w for w in widths))
+    return '\n'.join(lines)
+
+
+def write_csv(path: Path, trace: dict) -> None:
+    from pmsm_control.experiments.simulate import TRACE_COLUMNS
+    rows = np.column_stack([trace[c] for c in TRACE_COLUMNS])
+    np.savetxt(path, rows, delimiter=',', header=','.join(TRACE_COLUMNS), comments='',
+               fmt='%.9g')
+
+
+def plot_logs(out_dir: Path, names: list[str], results: list[dict]) -> list[Path]:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for name, r in zip(names, results):
+        tr = r['trace']
+        fig, ax = plt.subplots(3, 1, sharex=True, figsize=(9, 7))
+        ax[0].plot(tr['t'], tr['speed_ref'] * RPM_PER_RAD_S, 'k--', lw=1, label='speed_ref')
+        ax[0].plot(tr['t'], tr['speed'] * RPM_PER_RAD_S, lw=1, label='speed')
+        ax[0].set_ylabel('speed [r/min]')
+        ax[0].legend(loc='best')
+        ax[1].plot(tr['t'], tr['i_q'], lw=1)
+        ax[1].set_ylabel('i_q [A]')
+        ax[2].plot(tr['t'], tr['d1_hat'], lw=1)
+        ax[2].set_ylabel('d1_hat [rad/s²]')
+        ax[2].set_xlabel('t [s] (from the first /speed_ref)')
+        fig.suptitle(name)
+        fig.tight_layout()
+        paths.append(out_dir / f'{name}.png')
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    if len(results) > 1:
+        fig, ax = plt.subplots(figsize=(9, 4))
+        for name, r in zip(names, results):
+            ax.plot(r['trace']['t'], r['trace']['speed'] * RPM_PER_RAD_S, lw=1, label=name)
+        ax.set_xlabel('t [s]')
+        ax.set_ylabel('speed [r/min]')
+        ax.legend(loc='best')
+        fig.tight_layout()
+        paths.append(out_dir / 'compare_speed.png')
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths
+
+
+def _out_dir(option: str, path: Path) -> Path:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(option, f'cannot create {path} ({exc.strerror})') from None
+    return path
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog='analyze', description=__doc__.split('\n\n')[0])
+    p.add_argument('logs', nargs='+', help='bag directories or .mcap files')
+    p.add_argument('--json', type=Path, help='write metrics and counts as JSON here')
+    p.add_argument('--plots', type=Path, help='write speed/i_q/d1_hat plots (PNG) here')
+    p.add_argument('--csv', type=Path, help='write one trace CSV per log here')
+    return p.parse_args(argv)
+
+
+@exit_on_config_error
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    results = []
+    for path in args.logs:
+        results.append(analyze_log(path))
+        for w in results[-1]['warnings']:
+            print(f'warning: {w}', file=sys.stderr)
+    names = _names(args.logs)
+    print(format_table(names, results))
+    if args.csv:
+        out = _out_dir('--csv', args.csv)
+        for name, r in zip(names, results):
+            write_csv(out / f'{name}.csv', r['trace'])
+    if args.plots:
+        plot_logs(_out_dir('--plots', args.plots), names, results)
+    if args.json:
+        doc = {'logs': [{'name': n, 'path': r['path'], 'files': r['files'],
+                         'metrics': r['metrics'], 'counts': r['counts'],
+                         'duration_s': r['duration_s'], 'warnings': r['warnings']}
+                        for n, r in zip(names, results)]}
+        try:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(doc, indent=2) + '\n')
+        except OSError as exc:
+            raise ConfigError('--json', f'cannot write {args.json} ({exc.strerror})') from None
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

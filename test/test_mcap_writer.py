@@ -1,0 +1,168 @@
+"""logs/writer.py, reader.py, recover.py: the rosbag2 layout, read by independent readers."""
+from __future__ import annotations
+
+import struct
+
+import pytest
+import yaml
+from mcap_helpers import F64_HASH, f64, node_counts, rosbags_counts
+
+from pmsm_control.logs import cdr
+from pmsm_control.logs.msgdefs import DELIMITER, msg_definition
+from pmsm_control.logs.reader import McapFile, read_log
+from pmsm_control.logs.recover import recover
+from pmsm_control.logs.writer import BagWriter, TopicInfo, qos_entry, qos_yaml
+
+T0 = 1_700_000_000_000_000_000
+
+
+def _bag(path, n=1000, per_chunk=100, **kw):
+    """A bag with /speed = 0..n-1 at 1 kHz, one chunk per ``per_chunk`` messages."""
+    with BagWriter(path, **kw) as w:
+        w.add_topic(TopicInfo('/speed', 'std_msgs/msg/Float64',
+                              [qos_entry(reliability=1, durability=2)], F64_HASH))
+        for k in range(n):
+            w.write('/speed', T0 + k * 1_000_000, f64(k))
+            if (k + 1) % per_chunk == 0:
+                w.flush()
+    return w
+
+
+def test_definition_is_rosbag2s_full_text():
+    text = msg_definition('diagnostic_msgs/msg/DiagnosticArray')
+    parts = text.split('\n' + DELIMITER)
+    # Depth first, dependencies sorted, each once (message_definition_cache.cpp).
+    assert [p.split('\n', 1)[0] for p in parts[1:]] == [
+        'MSG: diagnostic_msgs/DiagnosticStatus', 'MSG: diagnostic_msgs/KeyValue',
+        'MSG: std_msgs/Header', 'MSG: builtin_interfaces/Time']
+    assert 'DiagnosticStatus[] status' in parts[0]
+
+
+@pytest.mark.parametrize('type_name', ['std_msgs/msg/Float64MultiArray',
+                                       'diagnostic_msgs/msg/DiagnosticArray'])
+def test_definition_is_enough_to_decode(type_name):
+    """mcap-ros2-support decodes our CDR from the schema text alone."""
+    from rclpy.serialization import serialize_message
+
+    from pmsm_control.nodes import ros_msgs
+    if type_name.endswith('MultiArray'):
+        msg = ros_msgs.pack_command((7, 0.5, 1.0, -2.0, 1.0))
+    else:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        msg = DiagnosticArray(status=[DiagnosticStatus(
+            level=b'\x01', name='n', message='m', values=[KeyValue(key='k', value='v')])])
+    data = serialize_message(msg)
+    decoded = cdr.generic_decoder(type_name, msg_definition(type_name).encode())(data)
+    fast = cdr.FAST_DECODERS[type_name](data)
+    if type_name.endswith('MultiArray'):
+        assert list(decoded.data) == fast[1] == [7, 0.5, 1.0, -2.0, 1.0]
+        assert decoded.layout.dim[0].label == fast[0] == 'seq,stamp,u_d,u_q,enable'
+    else:
+        assert decoded.status[0].values[0].value == fast['status'][0]['values']['k'] == 'v'
+        assert fast['status'][0]['level'] == 1
+
+
+def test_unknown_type_is_refused():
+    from pmsm_control.logs.msgdefs import DefinitionNotFound
+    with pytest.raises(DefinitionNotFound, match='no_such_pkg'):
+        msg_definition('no_such_pkg/msg/Nothing')
+
+
+def test_qos_yaml_is_rosbag2s():
+    text = qos_yaml([qos_entry(history=3, depth=0, reliability=1, durability=2)])
+    assert text.splitlines()[:5] == ['- history: unknown', '  depth: 0',
+                                     '  reliability: reliable', '  durability: volatile',
+                                     '  deadline:']
+    assert '    sec: 9223372036\n    nsec: 854775807' in text
+
+
+def test_bag_layout_and_independent_readers(tmp_path):
+    w = _bag(tmp_path / 'run', n=1000)
+    path = tmp_path / 'run' / 'run_0.mcap'
+    assert sorted(p.name for p in (tmp_path / 'run').iterdir()) == ['metadata.yaml',
+                                                                    'run_0.mcap']
+    js = node_counts(path)
+    assert js['profile'] == 'ros2' and js['metadata'] == ['rosbag2']
+    ch = js['channels']['/speed']
+    assert (ch['count'], ch['statisticsCount']) == (1000, 1000)
+    assert (ch['schema'], ch['schemaEncoding'], ch['messageEncoding']) == \
+        ('std_msgs/msg/Float64', 'ros2msg', 'cdr')
+    assert ch['metadataKeys'] == ['offered_qos_profiles', 'topic_type_hash']
+    assert js['chunks'] == 10
+    # rosbags: the bag directory (metadata.yaml) and the file alone; it checks the hash.
+    assert rosbags_counts(tmp_path / 'run') == rosbags_counts(path) == {'/speed': 1000}
+    mf = McapFile(path)
+    assert len(list(mf.messages())) == 1000 and mf.finished and not mf.warnings
+    meta = yaml.safe_load(mf.metadata['rosbag2']['serialized_metadata'])
+    mf.close()
+    assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
+    assert meta['topics_with_message_count'][0]['message_count'] == 1000
+    assert meta['topics_with_message_count'][0]['topic_metadata']['type_description_hash'] \
+        == F64_HASH
+    info = yaml.safe_load((tmp_path / 'run' / 'metadata.yaml').read_text())
+    assert info['rosbag2_bagfile_information'] == w.metadata() | {
+        'custom_data': info['rosbag2_bagfile_information']['custom_data']}
+    log = read_log(tmp_path / 'run')
+    assert log.series['/speed'].values.tolist() == [float(k) for k in range(1000)]
+
+
+def test_split_by_duration_and_size(tmp_path):
+    _bag(tmp_path / 'dur', n=2500, max_file_duration=1.0)
+    files = sorted((tmp_path / 'dur').glob('*.mcap'))
+    assert [f.name for f in files] == ['dur_0.mcap', 'dur_1.mcap', 'dur_2.mcap']
+    assert [node_counts(f)['channels']['/speed']['count'] for f in files] == [1000, 1000, 500]
+    assert rosbags_counts(tmp_path / 'dur') == {'/speed': 2500}
+    assert read_log(tmp_path / 'dur').series['/speed'].values[-1] == 2499
+
+    _bag(tmp_path / 'size', n=3000, max_file_size=8000)
+    files = sorted((tmp_path / 'size').glob('*.mcap'))
+    # Split once a file reached the size, at a chunk boundary (the summary comes on top).
+    assert len(files) >= 2 and all(f.stat().st_size >= 8000 for f in files[:-1])
+    assert rosbags_counts(tmp_path / 'size') == {'/speed': 3000}
+    assert node_counts(files[-1])['profile'] == 'ros2'
+    meta = yaml.safe_load((tmp_path / 'size' / 'metadata.yaml').read_text())
+    assert len(meta['rosbag2_bagfile_information']['relative_file_paths']) == len(files)
+
+
+def _chunk_ends(path):
+    """Byte offsets just past each chunk record (and the file size)."""
+    data, pos, ends = path.read_bytes(), 8, []
+    while pos + 9 <= len(data):
+        op, length = struct.unpack_from('<BQ', data, pos)
+        pos += 9 + length
+        if op == 0x06:
+            ends.append(pos)
+    return ends
+
+
+@pytest.mark.parametrize('cut', ['mid_chunk', 'summary'])
+def test_truncated_file_reads_complete_chunks_and_recovers(tmp_path, cut):
+    _bag(tmp_path / 'run', n=1000, per_chunk=100)
+    path = tmp_path / 'run' / 'run_0.mcap'
+    ends = _chunk_ends(path)
+    data = path.read_bytes()
+    # Mid chunk: cut inside the 5th chunk (4 complete). Summary: cut the footer off.
+    cut_at = (ends[3] + ends[4]) // 2 if cut == 'mid_chunk' else len(data) - 20
+    path.write_bytes(data[:cut_at])
+    (tmp_path / 'run' / 'metadata.yaml').unlink()   # the recorder had no time to write it
+    expected = 400 if cut == 'mid_chunk' else 1000
+    log = read_log(path)
+    assert log.counts == {'/speed': expected}
+    assert log.series['/speed'].values.tolist() == [float(k) for k in range(expected)]
+    assert len(log.warnings) == 1 and ('truncated' in log.warnings[0] or
+                                       'summary' in log.warnings[0])
+    lines = recover(tmp_path / 'run')
+    assert any('recovered' in line for line in lines)
+    assert (tmp_path / 'run' / 'run_0.mcap.unfinished').exists()
+    assert node_counts(path)['channels']['/speed']['count'] == expected
+    assert rosbags_counts(tmp_path / 'run') == {'/speed': expected}
+    assert not read_log(tmp_path / 'run').warnings
+    # Idempotent: a second run finds nothing to do.
+    assert all('left as is' in line or 'metadata.yaml' in line
+               for line in recover(tmp_path / 'run'))
+
+
+def test_existing_bag_is_not_overwritten(tmp_path):
+    (tmp_path / 'run').mkdir()
+    with pytest.raises(FileExistsError):
+        BagWriter(tmp_path / 'run')
