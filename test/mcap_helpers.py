@@ -52,3 +52,14 @@ def rosbags_counts(path: Path) -> dict:
 def f64(value: float) -> bytes:
     """CDR of std_msgs/Float64 (little endian)."""
     return b'\x00\x01\x00\x00' + struct.pack('<d', value)
+
+
+def chunk_spans(path: Path) -> list[tuple[int, int]]:
+    """(start, end) byte offsets of each Chunk record of an MCAP file."""
+    data, pos, spans = Path(path).read_bytes(), 8, []
+    while pos + 9 <= len(data):
+        op, length = struct.unpack_from('<BQ', data, pos)
+        if op == 0x06:
+            spans.append((pos, pos + 9 + length))
+        pos += 9 + length
+    return spans

@@ -1,11 +1,9 @@
 """logs/writer.py, reader.py, recover.py: the rosbag2 layout, read by independent readers."""
 from __future__ import annotations
 
-import struct
-
 import pytest
 import yaml
-from mcap_helpers import F64_HASH, f64, node_counts, rosbags_counts
+from mcap_helpers import F64_HASH, chunk_spans, f64, node_counts, rosbags_counts
 
 from pmsm_control.logs import cdr
 from pmsm_control.logs.msgdefs import DELIMITER, msg_definition
@@ -91,6 +89,13 @@ def test_bag_layout_and_independent_readers(tmp_path):
     assert js['chunks'] == 10
     # rosbags: the bag directory (metadata.yaml) and the file alone; it checks the hash.
     assert rosbags_counts(tmp_path / 'run') == rosbags_counts(path) == {'/speed': 1000}
+    # The mcap package's own reader: summary (seeking) and a linear stream.
+    from mcap.reader import make_reader
+    with open(path, 'rb') as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 1000 and len(summary.chunk_indexes) == 10
+        assert sum(1 for _ in reader.iter_messages()) == 1000
     mf = McapFile(path)
     assert len(list(mf.messages())) == 1000 and mf.finished and not mf.warnings
     meta = yaml.safe_load(mf.metadata['rosbag2']['serialized_metadata'])
@@ -124,22 +129,11 @@ def test_split_by_duration_and_size(tmp_path):
     assert len(meta['rosbag2_bagfile_information']['relative_file_paths']) == len(files)
 
 
-def _chunk_ends(path):
-    """Byte offsets just past each chunk record (and the file size)."""
-    data, pos, ends = path.read_bytes(), 8, []
-    while pos + 9 <= len(data):
-        op, length = struct.unpack_from('<BQ', data, pos)
-        pos += 9 + length
-        if op == 0x06:
-            ends.append(pos)
-    return ends
-
-
 @pytest.mark.parametrize('cut', ['mid_chunk', 'summary'])
 def test_truncated_file_reads_complete_chunks_and_recovers(tmp_path, cut):
     _bag(tmp_path / 'run', n=1000, per_chunk=100)
     path = tmp_path / 'run' / 'run_0.mcap'
-    ends = _chunk_ends(path)
+    ends = [end for _start, end in chunk_spans(path)]
     data = path.read_bytes()
     # Mid chunk: cut inside the 5th chunk (4 complete). Summary: cut the footer off.
     cut_at = (ends[3] + ends[4]) // 2 if cut == 'mid_chunk' else len(data) - 20

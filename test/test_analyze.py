@@ -1,0 +1,185 @@
+"""analyze: the metrics module's results from recorded logs, CSV/plots/JSON, bad input."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from mcap_helpers import F64_HASH, chunk_spans, f64
+
+from pmsm_control.experiments.metrics import band_rad_s, compute_metrics
+from pmsm_control.logs.analyze import main
+from pmsm_control.logs.writer import BagWriter, TopicInfo, qos_entry
+
+T0 = 1_700_000_000_000_000_000
+RPM = 60 / (2 * math.pi)
+REF = 62.83          # rad/s (600 r/min)
+TAU = 0.02           # s, first-order speed response
+DROP, RISE = -20.0, 13.0   # r/min, load up / load down deviation peaks
+
+
+def synthetic(dt=1e-3, duration=1.5):
+    """A step at 0.1 s (first order, tau 20 ms), load up at 0.8 s, load down at 1.2 s."""
+    t = np.arange(0.0, duration, dt)
+    ref = np.where(t >= 0.1, REF, 0.0)
+    w = np.where(t >= 0.1, REF * (1 - np.exp(-(t - 0.1) / TAU)), 0.0)
+    load = np.where((t >= 0.8) & (t < 1.2), 1.0, 0.0)
+
+    def bump(t0, peak_rpm):   # rises in 10 ms, decays linearly over 50 ms
+        x = t - t0
+        shape = np.where((x >= 0) & (x < 0.01), x / 0.01,
+                         np.where((x >= 0.01) & (x < 0.06), 1 - (x - 0.01) / 0.05, 0.0))
+        return shape * peak_rpm / RPM
+    return t, ref, w + bump(0.8, DROP) + bump(1.2, RISE), load
+
+
+def write_ours(path, t, ref, w, load, iq=None):
+    """Like the recorder: /speed every sample, /speed_ref and /load_torque on change."""
+    f64_topics = ['/speed', '/speed_ref', '/load_torque', '/iq', '/d1_hat']
+    with BagWriter(path) as bag:
+        for name in f64_topics:
+            bag.add_topic(TopicInfo(name, 'std_msgs/msg/Float64', [qos_entry()], F64_HASH))
+        last = {}
+        for k, tk in enumerate(t):
+            ns = T0 + int(round(tk * 1e9))
+            for name, v in (('/speed_ref', ref[k]), ('/load_torque', load[k])):
+                if last.get(name) != v:
+                    bag.write(name, ns, f64(v))
+                    last[name] = v
+            bag.write('/speed', ns, f64(w[k]))
+            bag.write('/iq', ns, f64(0.0 if iq is None else iq[k]))
+            bag.write('/d1_hat', ns, f64(-1.0))
+
+
+def write_rosbags(path, t, ref, w, load):
+    """The same signals through rosbags' writer (stand-in for `ros2 bag record`)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    Float64 = ts.types['std_msgs/msg/Float64']
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as bag:
+        conns = {name: bag.add_connection(name, 'std_msgs/msg/Float64', typestore=ts)
+                 for name in ('/speed', '/speed_ref', '/load_torque')}
+        last = {}
+        for k, tk in enumerate(t):
+            ns = T0 + int(round(tk * 1e9))
+            for name, v in (('/speed_ref', ref[k]), ('/load_torque', load[k]),
+                            ('/speed', w[k])):
+                if name == '/speed' or last.get(name) != v:
+                    bag.write(conns[name], ns, ts.serialize_cdr(Float64(data=float(v)),
+                                                                'std_msgs/msg/Float64'))
+                    last[name] = v
+
+
+def run(capsys, *args):
+    code = main(list(map(str, args)))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_metrics_from_a_log_equal_the_metrics_module(tmp_path, capsys):
+    t, ref, w, load = synthetic()
+    write_ours(tmp_path / 'ours', t, ref, w, load)
+    code, out, err = run(capsys, tmp_path / 'ours', '--json', tmp_path / 'm.json')
+    assert code == 0 and not err
+    got = json.loads((tmp_path / 'm.json').read_text())['logs'][0]['metrics']
+    assert got == pytest.approx(compute_metrics(t, ref, w, load), abs=1e-9)
+    # And the values the signals were built with.
+    assert got['overshoot_rpm'] == pytest.approx(0.0, abs=1e-6)
+    # First order: in band once REF exp(-x/tau) <= band, x = tau ln(REF / band).
+    assert got['response_time_s'] == pytest.approx(TAU * math.log(REF / band_rad_s(REF)),
+                                                   abs=1.5e-3)
+    assert got['load_up_drop_rpm'] == pytest.approx(DROP, abs=0.2)
+    assert got['load_down_rise_rpm'] == pytest.approx(RISE, abs=0.2)
+    assert 'overshoot_rpm' in out and 'ours' in out
+
+
+def test_rosbags_written_log_gives_the_same_metrics(tmp_path, capsys):
+    t, ref, w, load = synthetic()
+    write_ours(tmp_path / 'ours', t, ref, w, load)
+    write_rosbags(tmp_path / 'rb', t, ref, w, load)
+    (mcap,) = (tmp_path / 'rb').glob('*.mcap')
+    code, out, _ = run(capsys, tmp_path / 'ours', tmp_path / 'rb', mcap,
+                       '--json', tmp_path / 'm.json')
+    assert code == 0
+    logs = json.loads((tmp_path / 'm.json').read_text())['logs']
+    # rosbags names its file like the bag (rb/rb.mcap): names are made unique.
+    assert [x['name'] for x in logs] == ['ours', 'rb', 'rb_2']
+    assert logs[1]['metrics'] == pytest.approx(logs[0]['metrics'], abs=1e-9)
+    assert logs[2]['metrics'] == pytest.approx(logs[0]['metrics'], abs=1e-9)
+    header = out.splitlines()[0].split()
+    assert header == ['metric', 'ours', 'rb', 'rb_2']   # side by side
+
+
+def test_csv_and_plots(tmp_path, capsys):
+    from pmsm_control.experiments.simulate import TRACE_COLUMNS
+    t, ref, w, load = synthetic(duration=1.0)
+    iq = np.linspace(0, 1, len(t))
+    write_ours(tmp_path / 'a', t, ref, w, load, iq=iq)
+    write_ours(tmp_path / 'b', t, ref, w, load)
+    code, _, _ = run(capsys, tmp_path / 'a', tmp_path / 'b', '--csv', tmp_path / 'csv',
+                     '--plots', tmp_path / 'plots')
+    assert code == 0
+    lines = (tmp_path / 'csv' / 'a.csv').read_text().splitlines()
+    assert lines[0] == ','.join(TRACE_COLUMNS)
+    data = np.loadtxt(tmp_path / 'csv' / 'a.csv', delimiter=',', skiprows=1)
+    col = {c: i for i, c in enumerate(TRACE_COLUMNS)}
+    assert len(data) == len(t)
+    assert data[:, col['speed']] == pytest.approx(w, abs=1e-6)
+    assert data[:, col['i_q']] == pytest.approx(iq, abs=1e-6)
+    assert np.isnan(data[:, col['u_d']]).all()   # no /drive/command in this log
+    for name in ('a.png', 'b.png', 'compare_speed.png'):
+        assert (tmp_path / 'plots' / name).read_bytes()[:4] == b'\x89PNG'
+
+
+def test_truncated_log_is_read_with_a_warning(tmp_path, capsys):
+    t, ref, w, load = synthetic()
+    write_ours(tmp_path / 'run', t, ref, w, load)
+    path = tmp_path / 'run' / 'run_0.mcap'
+    data = path.read_bytes()
+    path.write_bytes(data[:len(data) - 200])   # summary gone, chunks intact
+    code, out, err = run(capsys, tmp_path / 'run')
+    assert code == 0 and 'overshoot_rpm' in out
+    assert err.count('warning:') == 1 and 'summary' in err
+
+
+def _expect_error(capsys, *args, match):
+    with pytest.raises(SystemExit) as exc:
+        main(list(map(str, args)))
+    err = capsys.readouterr().err
+    assert exc.value.code == 2
+    assert err.count('\n') == 1 and err.startswith('error: ') and match in err, err
+
+
+def test_bad_input_is_one_error_line_and_exit_2(tmp_path, capsys):
+    _expect_error(capsys, tmp_path / 'missing.mcap', match='no such file')
+    (tmp_path / 'notes.mcap').write_text('not an mcap file\n')
+    _expect_error(capsys, tmp_path / 'notes.mcap', match='not an MCAP file')
+    (tmp_path / 'empty.mcap').write_bytes(b'')
+    _expect_error(capsys, tmp_path / 'empty.mcap', match='not an MCAP file')
+    (tmp_path / 'emptydir').mkdir()
+    _expect_error(capsys, tmp_path / 'emptydir', match='no .mcap file')
+    with BagWriter(tmp_path / 'noref') as bag:
+        bag.add_topic(TopicInfo('/speed', 'std_msgs/msg/Float64', [], F64_HASH))
+        for k in range(10):
+            bag.write('/speed', T0 + k * 1_000_000, f64(1.0))
+    _expect_error(capsys, tmp_path / 'noref', match='no /speed_ref')
+    with BagWriter(tmp_path / 'nospeed') as bag:
+        bag.add_topic(TopicInfo('/speed_ref', 'std_msgs/msg/Float64', [], F64_HASH))
+        bag.write('/speed_ref', T0, f64(1.0))
+    _expect_error(capsys, tmp_path / 'nospeed', match='no speed in the log')
+    # Cut inside the first chunk: no complete chunk, so no messages at all.
+    t, ref, w, load = synthetic(duration=0.2)
+    write_ours(tmp_path / 'cut', t, ref, w, load)
+    path = tmp_path / 'cut' / 'cut_0.mcap'
+    start, _end = chunk_spans(path)[0]
+    path.write_bytes(path.read_bytes()[:start + 100])
+    _expect_error(capsys, tmp_path / 'cut', match='no speed in the log')
+
+
+def test_installed_executable_exit_code(spawn, tmp_path):
+    proc = spawn('analyze', str(tmp_path / 'missing'))
+    proc.popen.wait(60)
+    assert proc.popen.returncode == 2
+    assert 'error: ' in proc.output() and 'missing' in proc.output()
