@@ -31,6 +31,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
+from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
@@ -60,9 +61,9 @@ PARAMETERS = {
                 (10_000, 1_000_000)),
     'dbc_file': ('', _S, 'protocol DBC; empty: the installed config/pmsm_drive.dbc', None),
     'command_timeout': (0.01, _D, 's without a valid /drive/command before the drive is '
-                        'held disabled', (0.001, 1.0)),
+                        'held disabled', (0.001, 10.0)),
     'feedback_timeout': (0.02, _D, 's without an inverter sample before the bridge reports '
-                         'a fault and holds the drive disabled', (0.001, 1.0)),
+                         'a fault and holds the drive disabled', (0.001, 10.0)),
     'reconnect_backoff_min': (0.1, _D, 's before the first attempt to reopen a failed bus',
                               (0.01, 10.0)),
     'reconnect_backoff_max': (2.0, _D, 's, longest wait between reopen attempts (doubles)',
@@ -282,7 +283,12 @@ def main(args=None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    node = DriveBridge()
+    try:
+        node = DriveBridge()
+    except ParameterException as exc:   # an override out of range or of the wrong type
+        print(f'error: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return EXIT_BAD_INPUT
     # SingleThreadedExecutor, not rclpy.experimental.EventsExecutor: with rclpy 7.1.6
     # the EventsExecutor stalls when other threads publish (the CAN reader publishes
     # /drive/state, the watchdog /diagnostics; measured, docs/drive_bridge.md). The

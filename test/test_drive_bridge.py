@@ -1,0 +1,340 @@
+"""drive_bridge as the installed executable in its own process, on a python-can-remote bus.
+
+The test process plays the inverter (can_helpers.Inverter on a remote python-can
+bus) and the controller side (an rclpy node: /drive/state in, /drive/command out,
+/diagnostics in). Deadlines are generous functional limits, not timing claims.
+"""
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+rclpy = pytest.importorskip('rclpy')
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from lifecycle_msgs.msg import Transition  # noqa: E402
+from lifecycle_msgs.srv import ChangeState  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from can_helpers import CanServer, Inverter  # noqa: E402
+from conftest import REPO, wait_for  # noqa: E402
+from pmsm_control.drive_can.protocol import DriveProtocol, status_word  # noqa: E402
+from pmsm_control.drive_interface import COMMAND_TOPIC, STATE_TOPIC  # noqa: E402
+from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_QOS, DriveCommand,  # noqa: E402
+                                         pack_command, unpack_state)
+
+proto = DriveProtocol()
+DEADLINE = 20.0       # s, functional deadline for anything to happen (loaded CI machines)
+
+
+class Controller:
+    """The ROS side in the test process: states, diagnostics, optional echo commands."""
+
+    def __init__(self):
+        if not rclpy.ok():
+            rclpy.init()
+        self.node = rclpy.create_node('drive_bridge_test')
+        self.states = []
+        self.diags = []
+        self.respond = False
+        self.cmd_pub = self.node.create_publisher(Float64MultiArray, COMMAND_TOPIC, LOOP_QOS)
+        self.node.create_subscription(Float64MultiArray, STATE_TOPIC, self._on_state, LOOP_QOS)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics',
+                                      lambda m: self.diags.append(m.status[0]), DIAGNOSTICS_QOS)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def _on_state(self, msg):
+        st = unpack_state(msg)
+        self.states.append(st)
+        if self.respond:
+            self.command(st.seq, u_d=0.01 * (st.seq % 1000), u_q=-2.5)
+
+    def command(self, seq, u_d=1.0, u_q=2.0, enable=1.0):
+        self.cmd_pub.publish(pack_command(DriveCommand(float(seq), 0.0, u_d, u_q, enable)))
+
+    def diag(self, text: str):
+        """The latest bridge diagnostics whose message contains text, or None."""
+        for s in reversed(list(self.diags)):
+            if s.name.startswith('drive_bridge') and text in s.message:
+                return s
+        return None
+
+    def value(self, key: str) -> str | None:
+        for s in reversed(list(self.diags)):
+            if s.name.startswith('drive_bridge'):
+                return {kv.key: kv.value for kv in s.values}.get(key)
+        return None
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def server():
+    srv = CanServer().start()
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture
+def inverter(server):
+    inv = Inverter(server.url, proto)
+    yield inv
+    inv.close()
+
+
+@pytest.fixture
+def controller():
+    c = Controller()
+    yield c
+    c.close()
+
+
+def start_bridge(spawn, server, *extra):
+    return spawn('drive_bridge', '--ros-args', '-p', 'interface:=remote',
+                 '-p', f'channel:={server.url}', '-p', 'diagnostics_period:=0.2', *extra)
+
+
+def wait_bridge_up(bridge, controller, inverter):
+    """Feed the bridge until its /drive/state reaches the controller."""
+    inverter.feeding.set()
+    try:
+        wait_for(lambda: controller.states, DEADLINE, what='first /drive/state')
+    except BaseException:
+        print(bridge.output())
+        raise
+
+
+def enabled_commands(inverter, t0=0.0):
+    return [c for c in inverter.commands_since(t0) if c.enable]
+
+
+def test_feedback_to_state_and_command_to_frame_then_sigint_disables(
+        spawn, server, inverter, controller):
+    bridge = start_bridge(spawn, server)
+    wait_bridge_up(bridge, controller, inverter)
+    controller.respond = True
+    # Run past two wraps of the 8-bit counter.
+    wait_for(lambda: len(controller.states) > 600, 60, what='600 states')
+    states = list(controller.states)
+    seqs = [s.seq for s in states]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    assert seqs[-1] - seqs[0] > 512              # unwrapped: no reset at 255
+    # Consistent snapshot: every field of one state comes from the same sample k
+    # (omega encodes k; theta and i_q must belong to that k).
+    for st in states[-100:]:
+        k = round((st.omega - 10.0) / 0.001)
+        _, theta, i_d, i_q = inverter.sample_values(k)
+        assert st.theta == pytest.approx(theta, abs=proto.theta_lsb)
+        assert st.i_q == pytest.approx(i_q, abs=0.0005) and st.i_d == pytest.approx(i_d)
+        assert st.u_dc == pytest.approx(311.0) and st.status == status_word(1, 0)
+    assert all(b.stamp >= a.stamp for a, b in zip(states, states[1:]))
+    # Commands: one frame per answered state, voltages within an LSB, answers = seq mod 256.
+    wait_for(lambda: len(enabled_commands(inverter)) > 100, DEADLINE, what='command frames')
+    cmds = enabled_commands(inverter)
+    for c in cmds[-50:]:
+        assert c.u_q == pytest.approx(-2.5, abs=0.005)
+        assert 0.0 <= c.u_d <= 10.0
+    counters = [c.counter for _, c in inverter.commands]
+    assert all((b - a) % 256 == 1 for a, b in zip(counters, counters[1:]))  # rolling counter
+    controller.respond = False
+    t0 = time.monotonic()
+    assert bridge.stop(signal.SIGINT) == 0
+    wait_for(lambda: inverter.commands_since(t0), DEADLINE, what='frame at SIGINT')
+    last = inverter.commands_since(t0)[-1]
+    assert not last.enable and last.u_d == last.u_q == 0.0
+    assert 'Traceback' not in bridge.log_path.read_text()
+
+
+def test_command_watchdog_disables_then_commands_resume(spawn, server, inverter, controller):
+    bridge = start_bridge(spawn, server, '-p', 'command_timeout:=0.02')
+    wait_bridge_up(bridge, controller, inverter)
+    controller.respond = True
+    wait_for(lambda: len(enabled_commands(inverter)) > 20, DEADLINE, what='enabled commands')
+    controller.respond = False
+    t_stop = time.monotonic()
+    wait_for(lambda: any(not c.enable for c in inverter.commands_since(t_stop)), DEADLINE,
+             what='disable frame after the command timeout')
+    wait_for(lambda: controller.diag('command timeout'), DEADLINE, what='WARN diagnostics')
+    assert controller.diag('command timeout').level == b'\x01'
+    # The bridge keeps the drive disabled (repeated disable frames) while nothing comes.
+    wait_for(lambda: sum(not c.enable for c in inverter.commands_since(t_stop)) >= 3,
+             DEADLINE, what='repeated disable frames')
+    controller.respond = True
+    t_resume = time.monotonic()
+    wait_for(lambda: enabled_commands(inverter, t_resume), DEADLINE, what='resumed commands')
+    wait_for(lambda: controller.diag('running'), DEADLINE, what='OK diagnostics again')
+
+
+def test_feedback_watchdog_reports_a_fault_and_holds_the_drive(
+        spawn, server, inverter, controller):
+    bridge = start_bridge(spawn, server, '-p', 'feedback_timeout:=0.05')
+    wait_bridge_up(bridge, controller, inverter)
+    controller.respond = True
+    wait_for(lambda: enabled_commands(inverter), DEADLINE, what='enabled commands')
+    inverter.feeding.clear()
+    t0 = time.monotonic()
+    wait_for(lambda: controller.diag('feedback timeout'), DEADLINE, what='feedback fault')
+    assert controller.diag('feedback timeout').level == b'\x02'
+    wait_for(lambda: any(not c.enable for c in inverter.commands_since(t0)), DEADLINE,
+             what='disable frame after the feedback timeout')
+    # A late command for an old sample is not forwarded while the feedback is gone.
+    n = len(enabled_commands(inverter, t0))
+    controller.command(controller.states[-1].seq + 0)
+    time.sleep(0.3)
+    assert len(enabled_commands(inverter, t0)) == n
+    inverter.feeding.set()
+    wait_for(lambda: controller.diag('running'), DEADLINE, what='recovery after feedback')
+    assert int(controller.value('feedback_timeouts')) >= 1
+
+
+def test_malformed_frames_are_counted_and_dropped(spawn, server, inverter, controller):
+    bridge = start_bridge(spawn, server, '-p', 'feedback_timeout:=5.0')
+    wait_bridge_up(bridge, controller, inverter)
+    inverter.feeding.clear()
+    time.sleep(0.2)
+    n0, seq0, k = len(controller.states), controller.states[-1].seq, inverter.k
+
+    def sample(j):
+        for frame in proto.encode_sample(j % 256, *inverter.sample_values(j)):
+            inverter.send(frame)
+
+    _, good = proto.encode_motion(k % 256, 1.0, 1.0)
+    sample(k)                                    # good
+    # /drive/state is keep-last 1: wait for each good sample before the next one.
+    wait_for(lambda: controller.states[-1].seq == seq0 + 1, DEADLINE, what='good sample k')
+    inverter.send_raw(0x7FF, bytes(8))           # unknown ID
+    inverter.send_raw(0x120, good, is_extended_id=True)   # extended ID: unknown
+    inverter.send_raw(0x120, good[:-1])          # wrong DLC
+    inverter.send_raw(0x121, bytes(8))           # wrong DLC
+    sample(k)                                    # duplicate counter
+    sample(k - 5)                                # stale counter
+    wait_for(lambda: controller.value('stale_counter') == '1', DEADLINE,
+             what='counters on /diagnostics')
+    assert controller.value('unknown_id') == '2'
+    assert controller.value('bad_length') == '2'
+    assert controller.value('duplicate_counter') == '1'
+    sample(k + 1)                                # good
+    wait_for(lambda: controller.states[-1].seq == seq0 + 2, DEADLINE, what='good sample k+1')
+    assert [s.seq for s in controller.states[n0:]] == [seq0 + 1, seq0 + 2]   # none from junk
+    assert bridge.popen.poll() is None
+
+
+def test_bus_server_stopped_and_restarted_is_reported_and_recovered(
+        spawn, server, inverter, controller):
+    bridge = start_bridge(spawn, server, '-p', 'reconnect_backoff_max:=0.5')
+    wait_bridge_up(bridge, controller, inverter)
+    inverter.feeding.clear()
+    server.stop()
+    wait_for(lambda: controller.diag('CAN bus down'), DEADLINE, what='bus down diagnostics')
+    assert controller.diag('CAN bus down').level == b'\x02'
+    time.sleep(1.0)                               # a few failed reopen attempts
+    server.start()
+    inverter.reconnect()
+    wait_for(lambda: controller.value('bus_reopens') not in (None, '0'), DEADLINE,
+             what=f'bus reopened\n{bridge.output()}')
+    n = len(controller.states)
+    inverter.feeding.set()
+    wait_for(lambda: len(controller.states) > n + 10, DEADLINE, what='states after recovery')
+    assert int(controller.value('bus_failures')) >= 1
+    assert bridge.popen.poll() is None
+
+
+def test_killed_controller_process_gets_the_drive_disabled(
+        spawn, server, inverter, controller, ros_env, tmp_path):
+    """kill -9 of the process that sends /drive/command: the watchdog disables."""
+    bridge = start_bridge(spawn, server, '-p', 'command_timeout:=0.02')
+    wait_bridge_up(bridge, controller, inverter)
+    script = Path(__file__).with_name('echo_controller.py')
+    responder = subprocess.Popen([sys.executable, str(script)], env=ros_env, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_for(lambda: len(enabled_commands(inverter)) > 20, 60,
+                 what='commands from the controller process')
+        responder.kill()
+        responder.wait(10)
+        t_kill = time.monotonic()
+        wait_for(lambda: any(not c.enable for c in inverter.commands_since(t_kill)),
+                 DEADLINE, what='disable frame after kill -9')
+        first_disable = next(t for t, c in inverter.commands if t >= t_kill and not c.enable)
+        # The functional claim: disabled, and no enabled frame after that.
+        assert not [c for t, c in inverter.commands if t > first_disable and c.enable]
+        wait_for(lambda: controller.diag('command timeout'), DEADLINE, what='diagnostics')
+    finally:
+        if responder.poll() is None:
+            responder.kill()
+
+
+def test_deactivate_disables_and_activate_forwards_again(spawn, server, inverter, controller):
+    bridge = start_bridge(spawn, server)
+    wait_bridge_up(bridge, controller, inverter)
+    controller.respond = True
+    wait_for(lambda: enabled_commands(inverter), DEADLINE, what='enabled commands')
+    client = controller.node.create_client(ChangeState, '/drive_bridge/change_state')
+    assert client.wait_for_service(DEADLINE)
+
+    def change(tid):
+        fut = client.call_async(ChangeState.Request(transition=Transition(id=tid)))
+        wait_for(fut.done, DEADLINE, what=f'transition {tid}')
+        return fut.result().success
+
+    t0 = time.monotonic()
+    assert change(Transition.TRANSITION_DEACTIVATE)
+    wait_for(lambda: any(not c.enable for c in inverter.commands_since(t0)), DEADLINE,
+             what='disable frame at deactivate')
+    time.sleep(0.3)
+    n = len(controller.states)
+    t1 = time.monotonic()
+    controller.command(controller.states[-1].seq + 1)   # inactive: must not be forwarded
+    time.sleep(0.5)
+    assert not enabled_commands(inverter, t1)
+    assert len(controller.states) == n                  # and no /drive/state
+    wait_for(lambda: controller.value('last_command_drop') == 'bridge not active', DEADLINE,
+             what='the drop reason on /diagnostics')
+    wait_for(lambda: controller.diag('inactive'), DEADLINE, what='inactive diagnostics')
+    assert change(Transition.TRANSITION_ACTIVATE)
+    t2 = time.monotonic()
+    wait_for(lambda: enabled_commands(inverter, t2), DEADLINE, what='forwarding again')
+
+
+def test_sigterm_also_sends_a_disable_frame(spawn, server, inverter, controller):
+    bridge = start_bridge(spawn, server)
+    wait_bridge_up(bridge, controller, inverter)
+    t0 = time.monotonic()
+    assert bridge.stop(signal.SIGTERM) == 0
+    assert any(not c.enable for c in inverter.commands_since(t0))
+
+
+@pytest.mark.parametrize('args, message', [
+    (('-p', 'interface:=nosuch'), 'unknown python-can interface'),
+    (('-p', 'interface:=remote', '-p', 'channel:=127.0.0.1:1'), 'URL ws://'),
+    (('-p', 'dbc_file:=/nonexistent/x.dbc'), '/nonexistent/x.dbc: no such DBC file'),
+    (('-p', 'command_timeout:=20.0'), 'command_timeout out of range'),
+    (('-p', 'bitrate:=fast'), 'bitrate'),
+    (('-p', 'reconnect_backoff_min:=1.0', '-p', 'reconnect_backoff_max:=0.5'),
+     'reconnect_backoff_max: must be >= reconnect_backoff_min'),
+])
+def test_bad_parameters_exit_2_with_one_line(spawn, args, message):
+    proc = spawn('drive_bridge', '--ros-args', *args)
+    assert proc.popen.wait(DEADLINE) == 2
+    errors = [line for line in proc.output().splitlines() if line.startswith('error:')]
+    assert len(errors) == 1 and message in errors[0]
+
+
+def test_parameter_defaults_match_config_file():
+    from pmsm_control.nodes.drive_bridge import PARAMETERS
+    data = yaml.safe_load((REPO / 'config' / 'drive_bridge.yaml').read_text())
+    params = data['drive_bridge']['ros__parameters']
+    assert params == {name: spec[0] for name, spec in PARAMETERS.items()}
