@@ -27,6 +27,13 @@ usage: bench_peers.py [--duration S] [--peer-duration S]
 """
 from __future__ import annotations
 
+try:                     # installed (make bench sources the colcon install) or from the source tree
+    import pmsm_control  # noqa: F401
+except ImportError:
+    import sys as _sys
+    from pathlib import Path as _Path
+    _sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))
+
 import argparse
 import math
 import time

@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Wall time of the paper suite (13 scenarios x 5 controllers at 0.1 ms), cold and warm.
 
-- cold: ``experiment`` in a fresh process with empty caches (PMSM_CACHE_DIR and
-  NUMBA_CACHE_DIR pointing at new temporary directories): every loop and kernel
-  is compiled;
+- cold: ``experiment`` in a fresh process with empty caches (PMSM_CACHE_DIR for
+  the generated loop modules, PMSM_NUMBA_CACHE for numba's code, both new
+  temporary directories): every loop and kernel is compiled;
 - warm: the same command again, loading the compiled loops from those caches.
   This is what a user sees from the second run on.
 Both print the tables only (no CSV/PNG). CPU time (user + sys of the child) is
@@ -20,6 +20,13 @@ usage: bench_suite.py [--baseline-s S]
 """
 from __future__ import annotations
 
+try:                     # installed (make bench sources the colcon install) or from the source tree
+    import pmsm_control  # noqa: F401
+except ImportError:
+    import sys as _sys
+    from pathlib import Path as _Path
+    _sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))
+
 import argparse
 import os
 import resource
@@ -33,6 +40,9 @@ from pathlib import Path
 def run_suite(env: dict) -> tuple[float, float, str]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
+    import pmsm_control
+    env = dict(env, PYTHONPATH=os.pathsep.join(
+        [str(Path(pmsm_control.__file__).resolve().parents[1]), env.get('PYTHONPATH', '')]))
     proc = subprocess.run([sys.executable, '-m', 'pmsm_control.experiments.cli'], env=env,
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - t0
@@ -83,7 +93,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix='pmsm-bench-') as tmp:
         env = dict(os.environ, PMSM_CACHE_DIR=str(Path(tmp) / 'loops'),
-                   NUMBA_CACHE_DIR=str(Path(tmp) / 'numba'))
+                   PMSM_NUMBA_CACHE=str(Path(tmp) / 'numba'))
         cold = run_suite(env)
         warm = run_suite(env)
     per_step, steps = python_loop_baseline(args.baseline_s)

@@ -145,3 +145,14 @@ def test_claim_ftdo_rejects_load_better_than_pi(tmp_path):
     m = _fluctuations(tmp_path, 'load_600_3nm', ['pi', 'bntsmc_ftdo'])
     for key in ('load_up_drop_rpm', 'load_down_rise_rpm'):
         assert abs(m['bntsmc_ftdo'][key]) < abs(m['pi'][key])
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    'not reproduced in simulation: with the paper gains BNTSMC+FTDO and the tuned BC+NDO '
+    'reject the 3 N m step almost equally (about -27.9 vs -27.6 r/min at 600 r/min); '
+    'see docs/experiments.md, Results. strict: if this starts to hold, update the docs.'))
+def test_claim_ftdo_rejects_load_better_than_bc_ndo(tmp_path):
+    """Paper, Table 6: BNTSMC+FTDO -42/+42 r/min vs BC+NDO -54/+46 r/min."""
+    m = _fluctuations(tmp_path, 'load_600_3nm', ['bc_ndo', 'bntsmc_ftdo'])
+    for key in ('load_up_drop_rpm', 'load_down_rise_rpm'):
+        assert abs(m['bntsmc_ftdo'][key]) < abs(m['bc_ndo'][key])

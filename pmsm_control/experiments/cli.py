@@ -88,10 +88,9 @@ def _write_csv(path: Path, columns, rows: np.ndarray) -> None:
 
 
 def _shaper_tau(gains) -> float:
+    """The shared reference shaper's time constant (section ``shaper``, validated there)."""
     from pmsm_control.control.shaper import ShaperGains
-    sh = gains.get('shaper', ShaperGains()) if hasattr(gains, 'get') else ShaperGains()
-    tau = sh.get('tau', ShaperGains.tau) if isinstance(sh, dict) else sh.tau
-    return check_number('shaper.tau', tau, minimum=0.0)
+    return float(gains.get('shaper', ShaperGains()).tau)
 
 
 @exit_on_config_error

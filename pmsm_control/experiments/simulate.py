@@ -20,8 +20,9 @@ numba's cache checks only the loop file's own time stamp, not the functions it
 calls, so the file name carries a hash of the sources of everything the loop
 can reach (model/, control/, _jit.py, the kernel's module and numba's version):
 changing a kernel yields a new file and a fresh compile, never stale code.
-Cache directory: $PMSM_CACHE_DIR, else $XDG_CACHE_HOME/pmsm_control, else
-~/.cache/pmsm_control (a temporary directory if none is writable).
+Directory of the generated modules: $PMSM_CACHE_DIR, else
+$XDG_CACHE_HOME/pmsm_control, else ~/.cache/pmsm_control (a temporary directory
+if none is writable); numba puts their machine code where _jit.py tells it to.
 """
 from __future__ import annotations
 
