@@ -156,3 +156,14 @@ def test_claim_ftdo_rejects_load_better_than_bc_ndo(tmp_path):
     m = _fluctuations(tmp_path, 'load_600_3nm', ['bc_ndo', 'bntsmc_ftdo'])
     for key in ('load_up_drop_rpm', 'load_down_rise_rpm'):
         assert abs(m['bntsmc_ftdo'][key]) < abs(m['bc_ndo'][key])
+
+
+def test_unwritable_output_is_reported_before_running(tmp_path, capsys):
+    from pmsm_control.experiments import cli
+    blocker = tmp_path / 'file'
+    blocker.write_text('not a directory')
+    with pytest.raises(SystemExit) as exc:
+        cli.main(['--scenarios', str(write(tmp_path / 's.yaml', SHORT)), '--traces', str(blocker / 'x')])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith('error: --traces: cannot create') and '[1/' not in err

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -127,9 +128,16 @@ def main(argv=None) -> int:
             key = (name, sc.control_period)
             if key not in built:
                 built[key] = make_controller(name, gains, motor, limits, sc.control_period)
-    for d in (args.traces, args.plots):
+    # Output places are checked before the first run, so a long run loses nothing.
+    for key, d in (('--traces', args.traces), ('--plots', args.plots),
+                   ('--json', args.json.parent if args.json else None)):
         if d:
-            d.mkdir(parents=True, exist_ok=True)
+            try:
+                d.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise ConfigError(key, f'cannot create {d} ({exc.strerror})') from None
+            if not os.access(d, os.W_OK):
+                raise ConfigError(key, f'{d} is not writable')
 
     t_warm = warm_up({type(c).kernel for c in built.values()})
     print(f'loops ready in {t_warm:.2f} s (compiled on first use, then cached)', file=sys.stderr)
@@ -160,7 +168,6 @@ def main(argv=None) -> int:
 
     print(format_report(scenarios, controllers, results))
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
         doc = {'runs': records,
                'settings': {'scenarios_file': str(scen_file), 'gains_file': str(gains_file),
                             'motor_file': str(motor_file), 'shaper_tau_s': tau,
