@@ -10,7 +10,8 @@ import yaml
 from conftest import wait_for
 from mcap_helpers import node_counts, rosbags_counts
 
-from pmsm_control.logs.reader import McapFile, read_log
+from pmsm_control.logs.reader import McapFile
+from pmsm_control.logs.series import read_log
 
 PUBLISHER = Path(__file__).resolve().parent / 'mcap_publisher.py'
 DEFAULT_TOPICS = ['/speed', '/d1_hat', '/iq', '/speed_ref', '/id', '/drive/state',

@@ -7,7 +7,8 @@ from mcap_helpers import F64_HASH, chunk_spans, f64, node_counts, rosbags_counts
 
 from pmsm_control.logs import cdr
 from pmsm_control.logs.msgdefs import DELIMITER, msg_definition
-from pmsm_control.logs.reader import McapFile, read_log
+from pmsm_control.logs.reader import McapFile
+from pmsm_control.logs.series import read_log
 from pmsm_control.logs.recover import recover
 from pmsm_control.logs.writer import BagWriter, TopicInfo, qos_entry, qos_yaml
 

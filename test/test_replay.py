@@ -8,7 +8,7 @@ import numpy as np
 from conftest import wait_for
 from mcap_helpers import F64_HASH, f64
 
-from pmsm_control.logs.reader import read_log
+from pmsm_control.logs.series import read_log
 from pmsm_control.logs.writer import BagWriter, TopicInfo, qos_entry
 
 T0 = 1_700_000_000_000_000_000

@@ -33,7 +33,7 @@ import numpy as np
 from pmsm_control.config_errors import ConfigError, exit_on_config_error
 from pmsm_control.drive_interface import C, COMMAND_LABEL, COMMAND_TOPIC, S, STATE_LABEL, \
     STATE_TOPIC
-from pmsm_control.logs.reader import Log, read_log
+from pmsm_control.logs.series import Log, read_log
 from pmsm_control.units import RPM_PER_RAD_S
 
 NEEDED = ('/speed', '/speed_ref', '/load_torque', '/iq', '/id', '/d1_hat', STATE_TOPIC,

@@ -28,7 +28,7 @@ from pmsm_control.logs import cdr
 
 MAGIC = b'\x89MCAP0\r\n'
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
-OP_METADATA, OP_DATA_END = 0x0C, 0x0F
+OP_MESSAGE_INDEX, OP_METADATA, OP_DATA_END = 0x07, 0x0C, 0x0F
 
 _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
 _REC = struct.Struct('<BQ')
@@ -149,24 +149,55 @@ class McapFile:
         """Yield (channel_id, log_time, publish_time, sequence, buf, start, end).
 
         ``buf[start:end]`` is the serialized message; ``buf`` is only valid until the
-        next item (copy with ``bytes(buf[start:end])`` to keep it).
+        next item (copy with ``bytes(buf[start:end])`` to keep it). File order.
+        """
+        for item in self.items(indexed=False):
+            yield item
+
+    def items(self, indexed: bool = True):
+        """Messages as in ``messages()``; with ``indexed``, a chunk followed by message
+        index records whose channels are all known comes as one item
+        ``(data, {channel_id: (n, 2) uint64 array of (log_time, offset)})`` instead,
+        so that callers can decode whole columns at once (logs/analyze on long logs).
         """
         buf, size, pos = self._buf, self.size, len(MAGIC)
+        pending = None          # (decompressed chunk, {cid: index array})
         while True:
             if pos + 9 > size:
+                op = None
+            else:
+                op, length = _REC.unpack_from(buf, pos)
+                body, nxt = pos + 9, pos + 9 + length
+                if nxt > size:
+                    op = -1
+            if pending is not None and op != OP_MESSAGE_INDEX:
+                data, index = pending
+                pending = None
+                if indexed and index and all(c in self.channels for c in index):
+                    self.messages_read += sum(len(v) for v in index.values())
+                    yield data, index
+                else:
+                    yield from self._walk_chunk(data)
+            if op is None:
                 if pos < size or not self.finished:
                     self._truncated(pos, 'file ends inside a record header')
                 return
-            op, length = _REC.unpack_from(buf, pos)
-            body, nxt = pos + 9, pos + 9 + length
-            if nxt > size:
-                self._truncated(pos, f'file ends inside a record (opcode 0x{op:02x})')
+            if op == -1:
+                self._truncated(pos, f'file ends inside a record (opcode '
+                                f'0x{buf[pos]:02x})')
                 return
             if op == OP_CHUNK:
-                if not self._chunk(buf, body, nxt):
+                data = self._chunk(buf, body)
+                if data is None:
                     self._truncated(pos, 'corrupt chunk (CRC or decompression failed)')
                     return
-                yield from self._chunk_messages
+                self.chunks += 1
+                pending = (data, {})
+            elif op == OP_MESSAGE_INDEX:
+                if pending is not None:
+                    cid, n = struct.unpack_from('<HI', buf, body)
+                    pending[1][cid] = np.frombuffer(buf, dtype='<u8', count=n // 8,
+                                                    offset=body + 6).reshape(-1, 2).copy()
             elif op == OP_MESSAGE:
                 cid, seq, log_time, pub_time = _MSG.unpack_from(buf, body)
                 self.messages_read += 1
@@ -195,8 +226,8 @@ class McapFile:
                 return
             pos = nxt
 
-    def _chunk(self, buf, body: int, end: int) -> bool:
-        """Decode one chunk into ``self._chunk_messages`` (a list); False if corrupt."""
+    def _chunk(self, buf, body: int) -> bytes | None:
+        """The decompressed records of one chunk; None if corrupt."""
         _start, _end, usize, crc = _CHUNK.unpack_from(buf, body)
         compression, p = _string(buf, body + 28)
         n = _U64.unpack_from(buf, p)[0]
@@ -205,9 +236,13 @@ class McapFile:
         except ValueError:
             raise
         except Exception:  # noqa: BLE001 - a damaged compressed stream
-            return False
+            return None
         if len(data) != usize or (crc and zlib.crc32(data) != crc):
-            return False
+            return None
+        return data
+
+    def _walk_chunk(self, data: bytes) -> list:
+        """Every message of a decompressed chunk (schemas/channels in it registered)."""
         out, pos, size = [], 0, len(data)
         unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
         while pos + 9 <= size:
@@ -221,10 +256,8 @@ class McapFile:
             elif op == OP_CHANNEL:
                 self._channel(data, body_, nxt)
             pos = nxt
-        self.chunks += 1
         self.messages_read += len(out)
-        self._chunk_messages = out
-        return True
+        return out
 
 
 # -- logs (files and bag directories) ------------------------------------------
@@ -289,91 +322,3 @@ def iter_raw(path: str | Path, warnings: list | None = None) -> Iterator[tuple[C
             if warnings is not None:
                 warnings.extend(mf.warnings)
             mf.close()
-
-
-@dataclass
-class Series:
-    """The messages of one topic: times [ns, log time] and decoded values.
-
-    values: float64 array for Float64; (n, k) array for Float64MultiArray (plus
-    ``label``); a list of dicts for DiagnosticArray; a list of decoded objects (or
-    raw bytes where no decoder was asked for) for anything else.
-    """
-
-    topic: str
-    type: str
-    t_ns: np.ndarray
-    values: object
-    label: str = ''
-    qos: str = ''
-
-    @property
-    def count(self) -> int:
-        return len(self.t_ns)
-
-
-@dataclass
-class Log:
-    path: str
-    series: dict[str, Series] = field(default_factory=dict)
-    counts: dict[str, int] = field(default_factory=dict)
-    types: dict[str, str] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)
-    files: list[str] = field(default_factory=list)
-
-
-def read_log(path: str | Path, topics=None) -> Log:
-    """Read a log; decode the ``topics`` asked for (None: every topic) into Series.
-
-    Every topic is counted. The result is sorted by log time per topic.
-    """
-    log = Log(str(path))
-    log.files = [str(f) for f in log_files(path)[0]]
-    times: dict[str, list] = {}
-    vals: dict[str, list] = {}
-    labels: dict[str, str] = {}
-    decoders: dict[int, object] = {}
-    generic: dict[str, object] = {}
-    qos: dict[str, str] = {}
-    for ch, log_time, _pub, _seq, buf, start, end in iter_raw(path, log.warnings):
-        topic = ch.topic
-        log.counts[topic] = log.counts.get(topic, 0) + 1
-        if topic not in log.types:
-            log.types[topic] = ch.type
-            qos[topic] = ch.metadata.get('offered_qos_profiles', '')
-        if topics is not None and topic not in topics:
-            continue
-        key = id(ch)
-        dec = decoders.get(key)
-        if dec is None:
-            dec = cdr.FAST_DECODERS.get(ch.type)
-            if dec is None:
-                if ch.type not in generic and ch.schema and ch.schema.encoding == 'ros2msg':
-                    generic[ch.type] = cdr.generic_decoder(ch.type, ch.schema.data)
-                gen = generic.get(ch.type)
-                dec = (lambda b, s, e, g=gen: g(bytes(b[s:e]))) if gen else \
-                    (lambda b, s, e: bytes(b[s:e]))
-            decoders[key] = dec
-        try:
-            value = dec(buf, start, end)
-        except cdr.CdrError as exc:
-            log.warnings.append(f'{path}: {topic}: undecodable message skipped ({exc})')
-            continue
-        if ch.type == 'std_msgs/msg/Float64MultiArray':
-            labels[topic], value = value
-        times.setdefault(topic, []).append(log_time)
-        vals.setdefault(topic, []).append(value)
-    for topic, tl in times.items():
-        t = np.asarray(tl, dtype=np.int64)
-        order = np.argsort(t, kind='stable')
-        v = vals[topic]
-        kind = log.types[topic]
-        if kind == 'std_msgs/msg/Float64':
-            values = np.asarray(v, dtype=float)[order]
-        elif kind == 'std_msgs/msg/Float64MultiArray' and len({len(x) for x in v}) == 1:
-            values = np.asarray(v, dtype=float).reshape(len(v), -1)[order]
-        else:
-            values = [v[i] for i in order]
-        log.series[topic] = Series(topic, kind, t[order], values, labels.get(topic, ''),
-                                   qos.get(topic, ''))
-    return log
