@@ -38,15 +38,14 @@ from pmsm_control.drive_can.protocol import (FAULT_NAMES, STATE_NAMES, CounterEr
                                              CounterTracker, DriveProtocol, ProtocolError)
 from pmsm_control.model.inverter import Inverter, InverterSettings
 from pmsm_control.model.params import load_motor_file
-from pmsm_control.model.sim_loop import LockstepLoop, RealtimeLoop, ReceivedCommand
+from pmsm_control.model.sim_loop import ROW_FIELDS, LockstepLoop, RealtimeLoop, ReceivedCommand
 from pmsm_control.nodes.ros_msgs import DIAGNOSTICS_QOS, OPERATOR_QOS, SETPOINT_QOS
 
 TRUE_STATE_TOPIC = '/motor_sim/true_state'
 RUN_UNTIL_TOPIC = '/motor_sim/run_until'
 LOAD_TOPIC = '/load_torque'
-#: one row per period of /motor_sim/true_state (SI; state and faults as in DriveStatus)
-TRUE_STATE_FIELDS = ('k', 't', 'omega', 'theta', 'i_d', 'i_q', 'u_d', 'u_q', 'load_torque',
-                     'state', 'faults')
+#: one row per period of /motor_sim/true_state (model/sim_loop.py)
+TRUE_STATE_FIELDS = ROW_FIELDS
 TRUE_STATE_LABEL = ','.join(TRUE_STATE_FIELDS)
 PLANT_SCALES = ('R_s', 'L_d', 'L_q', 'L', 'Phi', 'J', 'B')
 _STATE_INT = {name: i for i, name in STATE_NAMES.items()}
@@ -69,8 +68,9 @@ PARAMETERS = {
        for n in PLANT_SCALES},
     'lockstep.resend_timeout': (0.1, '[s] wall time before a sample is sent again', True),
     'lockstep.max_resends': (5, 'resends before a period runs without an answer', True),
-    'lockstep.run_until': (-1.0, '[s] lockstep: sample k is sent only while k Ts < run_until '
-                                 '(negative: no hold); also on /motor_sim/run_until', False),
+    'lockstep.run_until': (-1.0, '[s] hold point: sample k is sent only while k Ts < run_until '
+                                 '(negative: none); real time: the clock starts and stops '
+                                 'there; also on /motor_sim/run_until', False),
     'true_state_batch': (50, 'rows per /motor_sim/true_state message (0: not published)', True),
     'stats_file': ('', 'JSON file written at exit with the run figures; empty: none', True),
 }
@@ -150,6 +150,7 @@ class MotorSim(Node):
                           command_duplicate=0, command_stale=0, status_frames=0)
         self._counter = CounterTracker()
         self._invalid_event = False
+        self._deferred_disable = False
         self._last_status: tuple | None = None
         self._last_status_k = -10**9
         self._rows: list[tuple] = []
@@ -169,8 +170,8 @@ class MotorSim(Node):
         self.create_subscription(Float64, RUN_UNTIL_TOPIC, self._on_run_until, SETPOINT_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0, self._publish_diagnostics)
-        self._t_start = math.nan
-        self._t_end = math.nan
+        self._t_start = math.nan      # monotonic time of the first period
+        self._t_last = math.nan       # ... and of the end of the latest one
         self.thread = threading.Thread(target=self._run, name='inverter-clock', daemon=True)
         self.get_logger().info(
             f'{self.mode} inverter, Ts {self.Ts:g} s, on {v["interface"]} {v["channel"]}')
@@ -228,29 +229,51 @@ class MotorSim(Node):
         self.count['status_frames'] += 1
 
     def _gated(self) -> bool:
-        return self.mode == 'lockstep' and self._run_until >= 0.0 and \
-            self.inverter.k * self.Ts >= self._run_until
+        return self._run_until >= 0.0 and self.inverter.k * self.Ts >= self._run_until
 
     def _hold(self) -> None:
-        """Lockstep hold point: publish what we have; a disable still acts."""
+        """Hold point (the clock stands still): publish what we have, keep reading.
+
+        A disable received while held acts at once in real time. In lockstep the
+        simulated time stands still, while the bridge's watchdogs count wall time
+        and send disable frames during a long hold; such a disable is kept and acts
+        at the start of the next period (before that period's answer, so an
+        answering enable overrides it) or when motor_sim stops, not on the sample
+        the controller is about to see.
+        """
         self._flush()
         while self._gated() and not self.stop.is_set():
             cmd = self._receive(0.02)
-            if cmd is not None and not cmd.enable and self.inverter.state != 'DISABLED':
-                self.inverter.command_now(0.0, 0.0, False)
-                s = self.inverter.sample()
-                self._send_status(s.k % 256, _STATE_INT[s.state], fault_bits(s.faults))
+            if cmd is None or cmd.enable:
+                continue
+            if self.mode == 'lockstep':
+                self._deferred_disable = True
+            elif self.inverter.state != 'DISABLED':
+                self._apply_disable_now()
+        if self._deferred_disable and not self.stop.is_set():
+            self._deferred_disable = False
+            self.inverter.command(0.0, 0.0, False, at=0.0)
+
+    def _apply_disable_now(self) -> None:
+        self.inverter.command_now(0.0, 0.0, False)
+        s = self.inverter.sample()
+        self._send_status(s.k % 256, _STATE_INT[s.state], fault_bits(s.faults))
 
     def _run(self) -> None:
         try:
             inv = self.inverter
-            if self.mode == 'realtime':
-                self.loop.start()
-            self._t_start = time.monotonic()
+            started = False
             while not self.stop.is_set():
                 if self._gated():
                     self._hold()
+                    started = False            # real time: a new deadline grid after a hold
                     continue
+                if not started:
+                    if math.isnan(self._t_start):
+                        self._t_start = time.monotonic()
+                    if self.mode == 'realtime':
+                        self.loop.start()
+                    started = True
                 s = inv.sample()
                 if not self.loop.period(self.stop.is_set):
                     break
@@ -258,10 +281,10 @@ class MotorSim(Node):
         except Exception as exc:  # noqa: BLE001 - a dead bus ends the node, with the reason
             self.failure = f'{type(exc).__name__}: {exc}'
         finally:
-            self._t_end = time.monotonic()
             self.stop.set()
 
     def _record(self, s) -> None:
+        self._t_last = time.monotonic()
         inv = self.inverter
         row = (s.k, s.t, s.omega, s.theta, s.i_d, s.i_q, inv.u_applied[0], inv.u_applied[1],
                inv.load_applied, _STATE_INT[s.state], fault_bits(s.faults))
@@ -320,9 +343,9 @@ class MotorSim(Node):
         """The run's figures (diagnostics, stats_file)."""
         loop, inv = self.loop, self.inverter
         lat = np.asarray(loop.latencies) if loop.latencies else np.array([math.nan])
-        wall = (self._t_end if math.isfinite(self._t_end) else time.monotonic()) - self._t_start
+        wall = self._t_last - self._t_start     # NaN before the first period
         out = dict(mode=self.mode, k=inv.k, t=inv.t, periods=loop.periods, wall_s=wall,
-                   periods_per_s=loop.periods / wall if wall > 0 else math.nan,
+                   periods_per_s=loop.periods / wall if wall > 0 else math.nan,  # NaN > 0 is False
                    state=inv.state, faults=sorted(inv.faults), trips=inv.trips,
                    commands=inv.commands, stale_answers=loop.stale,
                    latency_n=len(loop.latencies),
@@ -388,6 +411,11 @@ def main(args=None) -> int:
     finally:
         node.stop.set()
         node.thread.join(5.0)
+        if node._deferred_disable and not node.thread.is_alive():
+            try:
+                node._apply_disable_now()  # a disable that came during the last hold
+            except Exception:  # noqa: BLE001 - the bus is gone: the state still counts
+                pass
         node._flush()
         node._publish_diagnostics()
         node.write_stats()

@@ -1,0 +1,27 @@
+# Short scenarios for the closed loop of the real nodes (closed_loop, `make demo`) and
+# its acceptance test. Format: docs/DESIGN.md. SI: rad/s (mechanical), N m, s.
+# The control period is the CAN loop's 1 ms (the paper's offline runs use 0.1 ms):
+# one DriveFeedback pair and one DriveCommand per period at 1 Mbit/s.
+defaults:
+  control_period: 1.0e-3
+  duration: 1.6
+scenarios:
+  - name: load_step_600
+    description: start to 600 r/min, 3 N m load applied at 0.6 s and removed at 1.1 s
+    speed_ref: [[0.0, 62.831853]]          # 600 r/min
+    load_torque: [[0.0, 0.0], [0.6, 3.0], [1.1, 0.0]]
+  - name: step_600
+    description: start to 600 r/min under 0.5 N m
+    duration: 1.0
+    speed_ref: [[0.0, 62.831853]]
+    load_torque: [[0.0, 0.5]]
+  - name: reverse_600
+    description: 600 r/min, then reversal to -600 r/min at 0.6 s, under 0.5 N m
+    duration: 1.4
+    speed_ref: [[0.0, 62.831853], [0.6, -62.831853]]
+    load_torque: [[0.0, 0.5]]
+  - name: flux_plus30_600
+    description: start to 600 r/min with the true rotor flux 30 % above nominal, 1 N m step at 0.6 s
+    speed_ref: [[0.0, 62.831853]]
+    load_torque: [[0.0, 0.5], [0.6, 1.5]]
+    plant: {Phi: 1.3}

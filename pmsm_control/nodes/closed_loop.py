@@ -1,0 +1,433 @@
+"""closed_loop: the main job. The real nodes, separate processes, one scenario over CAN.
+
+    make demo        # = tools/run-local install/pmsm_control/lib/pmsm_control/closed_loop
+    closed_loop [--scenarios FILE] [--scenario NAME] [--mode lockstep|realtime] [--out DIR]
+
+It starts a python-can-remote server on 127.0.0.1 (a free port) and the installed
+speed_controller, drive_bridge, motor_sim and mcap_recorder, each in its own
+process with this process's environment plus ROS_AUTOMATIC_DISCOVERY_RANGE=
+LOCALHOST; drives /speed_ref and /load_torque from the scenario's piecewise
+functions at the simulated time (lockstep: motor_sim holds before each breakpoint
+sample until the new values are acknowledged, experiments/loop_compare.py; real
+time: by the wall clock); waits for the end; disables the drive and stops every
+process (SIGINT); and writes into the output directory the MCAP log (log/), the
+trace CSV (the offline simulator's columns), the offline simulator's trace for the
+same scenario, and a report (report.md, report.json) with the metrics of both.
+A node that dies or does not come up in time ends the run with one line and exit 2.
+See docs/closed_loop.md.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import math
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError
+from pmsm_control.nodes.bringup import Bringup, BringupError, child_env
+
+NODES = ('motor_sim', 'drive_bridge', 'speed_controller')
+RECORDED = ['/speed_ref', '/load_torque', '/drive/state', '/drive/command', '/speed', '/iq',
+            '/id', '/d1_hat', '/diagnostics', '/motor_sim/true_state']
+DEFAULT_SCENARIO = 'load_step_600'
+
+
+class LoopError(RuntimeError):
+    """The run could not go on; the message says which part and why."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):          # one line, exit 2, like every bad input
+        print(f'error: {message}', file=sys.stderr)
+        sys.exit(EXIT_BAD_INPUT)
+
+
+def parse_args(argv):
+    p = _Parser(prog='closed_loop', description=__doc__.split('\n')[0])
+    p.add_argument('--scenarios', help='scenario file (default: config/scenarios/closed_loop.yaml)')
+    p.add_argument('--scenario', default=DEFAULT_SCENARIO, help='scenario name (default: %(default)s)')
+    p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    p.add_argument('--out', type=Path, help='output directory (default: out/closed_loop-<time>)')
+    p.add_argument('--controller', default='bntsmc_ftdo', help='control law (default: %(default)s)')
+    p.add_argument('--gains', help='gains file (default: config/controllers.yaml)')
+    p.add_argument('--motor', help='motor file (default: config/motor.yaml)')
+    p.add_argument('--no-record', action='store_true', help='do not start mcap_recorder')
+    p.add_argument('--startup-timeout', type=float, default=90.0,
+                   help='s for every node to come up (default: %(default)s)')
+    p.add_argument('--stall-timeout', type=float, default=20.0,
+                   help='s without progress before the run is abandoned (default: %(default)s)')
+    return p.parse_args(argv)
+
+
+def _ros_params(node: str, values: dict) -> dict:
+    """A ROS 2 parameter file document; dotted names become nested mappings."""
+    nested: dict = {}
+    for name, value in values.items():
+        d = nested
+        *path, last = name.split('.')
+        for part in path:
+            d = d.setdefault(part, {})
+        d[last] = value
+    return {node: {'ros__parameters': nested}}
+
+
+class Setup:
+    """Everything decided before any process starts (bad input fails here, exit 2)."""
+
+    def __init__(self, args):
+        from pmsm_control.control.registry import controller_class, load_gains_file, make_controller
+        from pmsm_control.control.shaper import ShaperGains
+        from pmsm_control.experiments.scenario import load_scenarios, select, true_motor
+        from pmsm_control.model.params import load_motor_file
+        from pmsm_control.nodes.motor_sim import package_config
+
+        self.mode = args.mode
+        self.scen_file = Path(args.scenarios) if args.scenarios else \
+            package_config('scenarios/closed_loop.yaml')
+        self.scenario = select(load_scenarios(self.scen_file), [args.scenario])[0]
+        self.gains_file = Path(args.gains) if args.gains else package_config('controllers.yaml')
+        self.motor_file = Path(args.motor) if args.motor else package_config('motor.yaml')
+        self.gains = load_gains_file(self.gains_file)
+        self.motor, self.limits = load_motor_file(self.motor_file)
+        self.cls = controller_class(args.controller)
+        self.Ts = self.scenario.control_period
+        self.controller = make_controller(args.controller, self.gains, self.motor, self.limits, self.Ts)
+        shaper = self.gains.get('shaper') or ShaperGains()
+        self.shaper_tau = shaper.tau
+        self.true_motor = true_motor(self.motor, self.scenario)
+        for key, value in (('--startup-timeout', args.startup_timeout),
+                           ('--stall-timeout', args.stall_timeout)):
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(key, f'must be > 0, got {value:g}')
+        stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
+        self.out = args.out or Path('out') / f'closed_loop-{stamp}'
+        if self.out.exists() and any(self.out.iterdir()):
+            raise ConfigError('--out', f'{self.out} exists and is not empty')
+        self.record = not args.no_record
+
+    def params(self, can_url: str) -> dict[str, dict]:
+        """Parameter documents of the three nodes (and the recorder)."""
+        sc, lock = self.scenario, self.mode == 'lockstep'
+        motor_sim = {'interface': 'remote', 'channel': can_url, 'mode': self.mode,
+                     'control_period': self.Ts, 'motor_file': str(self.motor_file.resolve()),
+                     'load_torque': 0.0,                    # the pre-roll has no load
+                     'lockstep.run_until': 0.0,            # held before sample 0
+                     'stats_file': str((self.out / 'motor_sim_stats.json').resolve())}
+        for name, factor in sc.plant.items():
+            motor_sim[f'plant.{name}_scale'] = float(factor)
+        bridge = {'interface': 'remote', 'channel': can_url}
+        ctrl = {'controller': self.cls.name or self.controller.name, 'control_period': self.Ts,
+                'shaper.tau': float(self.shaper_tau)}
+        if lock:
+            # Wall-clock watchdogs mean nothing while the simulated clock holds.
+            bridge.update(command_timeout=1.0, feedback_timeout=1.0)
+            ctrl['state_timeout'] = 10.0
+        for f in dataclasses.fields(self.motor):
+            ctrl[f'motor.{f.name}'] = getattr(self.motor, f.name)
+        for f in dataclasses.fields(self.limits):
+            ctrl[f'limits.{f.name}'] = getattr(self.limits, f.name)
+        for section in self.cls.sections:
+            for f in dataclasses.fields(self.controller.gains[section]):
+                ctrl[f'{section}.{f.name}'] = getattr(self.controller.gains[section], f.name)
+        docs = {'motor_sim': _ros_params('motor_sim', motor_sim),
+                'drive_bridge': _ros_params('drive_bridge', bridge),
+                'speed_controller': _ros_params('speed_controller', ctrl)}
+        if self.record:
+            docs['mcap_recorder'] = _ros_params('mcap_recorder', {
+                'output': str((self.out / 'log').resolve()), 'topics': RECORDED})
+        return docs
+
+
+class Driver:
+    """closed_loop's own ROS node: setpoints out, motor_sim's true state in."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import Float64, Float64MultiArray
+
+        from pmsm_control.nodes.motor_sim import LOAD_TOPIC, RUN_UNTIL_TOPIC, TRUE_STATE_TOPIC
+        from pmsm_control.nodes.ros_msgs import SETPOINT_QOS
+
+        self.node = rclpy.create_node('closed_loop')
+        deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100000,
+                          reliability=ReliabilityPolicy.RELIABLE)
+        self.pub = {name: self.node.create_publisher(Float64, topic, SETPOINT_QOS)
+                    for name, topic in (('speed_ref', '/speed_ref'), ('load', LOAD_TOPIC),
+                                        ('run_until', RUN_UNTIL_TOPIC))}
+        self._Float64 = Float64
+        self.rows: list[np.ndarray] = []
+        self.d1_hat: list[float] = []
+        self.max_k = -1
+        self.last_progress = time.monotonic()
+        self._lock = threading.Lock()
+        self.node.create_subscription(Float64MultiArray, TRUE_STATE_TOPIC, self._on_rows, deep)
+        self.node.create_subscription(Float64, '/d1_hat', self._on_d1, deep)
+        # drive_bridge's own report of its lifecycle state and bus (its /diagnostics)
+        self.bridge: dict[str, str] = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - context shut down at the end
+            pass
+
+    def _on_rows(self, msg) -> None:
+        from pmsm_control.nodes.motor_sim import unpack_rows
+        rows = unpack_rows(msg)
+        with self._lock:
+            self.rows.append(rows)
+            if len(rows):
+                self.max_k = max(self.max_k, int(rows[-1, 0]))
+            self.last_progress = time.monotonic()
+
+    def _on_d1(self, msg) -> None:
+        self.d1_hat.append(msg.data)
+
+    def publish(self, name: str, value: float) -> None:
+        m = self._Float64()
+        m.data = float(value)
+        self.pub[name].publish(m)
+
+    def wait_acked(self, names, timeout: float = 10.0) -> bool:
+        from rclpy.duration import Duration
+        return all(self.pub[n].wait_for_all_acked(Duration(seconds=timeout)) for n in names)
+
+    def _on_diag(self, msg) -> None:
+        for st in msg.status:
+            if st.name.startswith('drive_bridge'):
+                self.bridge = {kv.key: kv.value for kv in st.values}
+
+    def bridge_active(self) -> bool:
+        """The bridge forwards commands and has its bus open (its /diagnostics says so)."""
+        b = self.bridge
+        return b.get('lifecycle') == 'active' and b.get('bus_open') == 'True'
+
+    def all_rows(self) -> np.ndarray:
+        with self._lock:
+            return np.concatenate(self.rows) if self.rows else np.zeros((0, 11))
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+
+
+def _unmet(drv: Driver, record: bool) -> list[str]:
+    """Conditions of 'every node is up' that do not hold yet, in words."""
+    n = drv.node
+    rec = 1 if record else 0
+    need = [
+        ('speed_controller subscribed to /speed_ref', drv.pub['speed_ref'].get_subscription_count() >= 1 + rec),
+        ('motor_sim subscribed to /load_torque', drv.pub['load'].get_subscription_count() >= 1 + rec),
+        ('motor_sim subscribed to /motor_sim/run_until', drv.pub['run_until'].get_subscription_count() >= 1),
+        ('motor_sim publishing /motor_sim/true_state', n.count_publishers('/motor_sim/true_state') >= 1),
+        ('drive_bridge publishing /drive/state', n.count_publishers('/drive/state') >= 1),
+        ('speed_controller subscribed to /drive/state', n.count_subscribers('/drive/state') >= 1 + rec),
+        ('speed_controller publishing /drive/command', n.count_publishers('/drive/command') >= 1),
+        ('drive_bridge subscribed to /drive/command', n.count_subscribers('/drive/command') >= 1 + rec),
+    ]
+    if record:
+        for topic in RECORDED:
+            subs = n.get_subscriptions_info_by_topic(topic)
+            need.append((f'mcap_recorder subscribed to {topic}',
+                         any(s.node_name == 'mcap_recorder' for s in subs)))
+    missing = [what for what, ok in need if not ok]
+    if not missing and not drv.bridge_active():
+        missing.append('drive_bridge lifecycle state active')
+    return missing
+
+
+def _wait(cond, timeout: float, what, b: Bringup, drv: Driver | None = None,
+          stall: float | None = None) -> None:
+    """Poll ``cond`` (children alive); LoopError with ``what()`` on timeout or stall."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        b.check_alive()
+        now = time.monotonic()
+        if now > deadline or (stall and drv and now - drv.last_progress > stall):
+            raise LoopError(what())
+        time.sleep(0.005)
+
+
+def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
+             stall_timeout: float) -> float:
+    """Drive the scenario through the running nodes; returns the wall time of the run.
+
+    First the pre-roll (loop_compare.PREROLL samples at rest, speed_ref 0, no load:
+    the drive gets enabled), then the scenario from motor_sim's sample k0.
+    """
+    from pmsm_control.experiments.loop_compare import PREROLL, Segment, segments
+
+    state = {'missing': []}
+
+    def up():
+        state['missing'] = _unmet(drv, setup.record)
+        return not state['missing']
+    _wait(up, startup_timeout, lambda: f'nodes did not come up within {startup_timeout:g} s '
+          f"(still waiting for: {'; '.join(state['missing'])})", b)
+    Ts, n, k0 = setup.Ts, setup.scenario.steps, PREROLL
+    lock = setup.mode == 'lockstep'
+    # motor_sim sample numbers: the pre-roll, then the scenario shifted by k0
+    plan = [Segment(0, k0, 0.0, 0.0)] + [Segment(g.k_start + k0, g.k_end + k0, g.speed_ref,
+                                                 g.load_torque) for g in segments(setup.scenario)]
+
+    def reached(k_end):
+        _wait(lambda: drv.max_k >= k_end - 1, math.inf,
+              lambda: f'no progress for {stall_timeout:g} s at sample {drv.max_k + 1} '
+                      f'(logs in {b.log_dir})', b, drv, stall_timeout)
+    drv.last_progress = t_run = time.monotonic()
+    prev = (None, None)
+    for i, seg in enumerate(plan):
+        changed = [name for name, old, new in (('speed_ref', prev[0], seg.speed_ref),
+                                                 ('load', prev[1], seg.load_torque)) if old != new]
+        if not lock and i > 1:           # real time: the wall clock places the changes
+            delay = t_run + (seg.k_start - k0) * Ts - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        for name in changed:
+            drv.publish(name, seg.speed_ref if name == 'speed_ref' else seg.load_torque)
+        if lock or i <= 1:
+            # Acknowledged by every subscriber before the sample that must see it.
+            if not drv.wait_acked(changed):
+                raise LoopError('setpoint not acknowledged by its subscribers within 10 s')
+            end = seg.k_end if (lock or i == 0) else n + k0
+            drv.publish('run_until', (end - 0.5) * Ts)
+            if i == 1:
+                t_run = time.monotonic()
+        if lock or i == 0:
+            reached(seg.k_end)
+        prev = (seg.speed_ref, seg.load_torque)
+    reached(n + k0)
+    return time.monotonic() - t_run
+
+
+def shut_down(b: Bringup) -> dict[str, int | None]:
+    """Controller first, then the bridge (its SIGINT sends the disable frame), then the
+    inverter (it writes its figures), the recorder (finishes the MCAP), the server."""
+    codes = {}
+    for name in ('speed_controller', 'drive_bridge'):
+        codes[name] = b.stop(name)
+    time.sleep(0.2)                      # the disable frame reaches the held inverter
+    for name in ('motor_sim', 'mcap_recorder', 'can_server'):
+        codes[name] = b.stop(name)
+    return codes
+
+
+def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
+           codes: dict) -> dict:
+    """Trace, offline run, metrics, report; returns the report document."""
+    from pmsm_control.experiments.loop_compare import (assemble_trace, compare,
+                                                       metric_differences, write_csv,
+                                                       write_report)
+    from pmsm_control.experiments.metrics import compute_metrics
+    from pmsm_control.experiments.simulate import COL, simulate
+
+    sc, out = setup.scenario, setup.out
+    trace, notes = assemble_trace(drv_rows, d1_hat, sc)
+    offline = simulate(sc, setup.controller, setup.motor, setup.limits, setup.shaper_tau).trace
+
+    def metrics(tr):
+        return compute_metrics(tr[:, COL['t']], tr[:, COL['speed_ref']], tr[:, COL['speed']],
+                               tr[:, COL['load_torque']])
+    m_loop, m_off = metrics(trace), metrics(offline)
+    write_csv(out / 'trace.csv', trace)
+    write_csv(out / 'offline_trace.csv', offline)
+    stats_path = out / 'motor_sim_stats.json'
+    stats = json.loads(stats_path.read_text()) if stats_path.exists() else {}
+    if stats.get('state') != 'DISABLED':
+        notes.append(f"drive state at the end: {stats.get('state', 'unknown')} (expected DISABLED)")
+    files = {'trace': str(out / 'trace.csv'), 'offline trace': str(out / 'offline_trace.csv'),
+             'motor_sim figures': str(stats_path), 'node logs': str(out / 'logs')}
+    bags = sorted((out / 'log').glob('*.mcap')) if setup.record else []
+    if bags:
+        files['MCAP log'] = ', '.join(str(p) for p in bags)
+    doc = {'scenario': sc.name, 'description': sc.description, 'mode': setup.mode,
+           'controller': setup.controller.name, 'control_period': setup.Ts,
+           'samples': int(len(trace)), 'wall_s': wall,
+           'periods_per_s': len(trace) / wall if wall > 0 else math.nan,
+           'metrics': {'closed_loop': m_loop, 'offline': m_off,
+                       'difference': metric_differences(m_loop, m_off)},
+           'comparison': compare(trace, offline), 'motor_sim': stats,
+           'drive_disabled_at_end': stats.get('state') == 'DISABLED',
+           'exit_codes': codes, 'notes': notes, 'files': files}
+    md, js = write_report(out, doc)
+    doc['files'].update(report=str(md), report_json=str(js))
+    write_report(out, doc)
+    return doc
+
+
+def main(argv=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        setup = Setup(args)
+    except ConfigError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    setup.out.mkdir(parents=True, exist_ok=True)
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    env = child_env({'ROS_LOG_DIR': str((setup.out / 'logs' / 'ros').resolve())})
+    drv = None
+    try:
+        with Bringup(setup.out / 'logs', env) as b:
+            url = b.start_can_server()
+            params_dir = setup.out / 'params'
+            params_dir.mkdir(exist_ok=True)
+            names = list(NODES) + (['mcap_recorder'] if setup.record and
+                                   (b.exe_dir / 'mcap_recorder').exists() else [])
+            setup.record = 'mcap_recorder' in names
+            for name, doc in setup.params(url).items():
+                if name in names:
+                    path = params_dir / f'{name}.yaml'
+                    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+                    b.start(name, '--ros-args', '--params-file', str(path))
+            try:
+                rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+                drv = Driver()
+                wall = run_loop(setup, b, drv, args.startup_timeout, args.stall_timeout)
+            finally:
+                codes = shut_down(b)          # in this order on every path
+            rows, d1 = drv.all_rows(), list(drv.d1_hat)
+    except (BringupError, LoopError) as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print('error: interrupted; every process stopped', file=sys.stderr)
+        return 130
+    finally:
+        if drv is not None:
+            drv.close()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    doc = finish(setup, rows, d1, wall, codes)
+    c = doc['comparison']
+    print(f"closed loop {doc['scenario']} ({doc['mode']}, {doc['controller']}): {doc['samples']} "
+          f"samples in {wall:.2f} s wall ({doc['periods_per_s']:.0f} periods/s)")
+    print(f"  speed vs offline simulator: RMS {c['speed_rms']:.3g} rad/s, max "
+          f"{c['speed_max_abs']:.3g} rad/s; drive disabled at the end: "
+          f"{'yes' if doc['drive_disabled_at_end'] else 'NO'}")
+    for note in doc['notes']:
+        print(f'  note: {note}')
+    for key, path in doc['files'].items():
+        print(f'  {key}: {path}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
