@@ -178,12 +178,14 @@ class Driver:
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
+        self._stop = threading.Event()
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
 
     def _spin(self):
         try:
-            self.executor.spin()
+            while not self._stop.is_set():
+                self.executor.spin_once(timeout_sec=0.05)
         except Exception:  # noqa: BLE001 - context shut down at the end
             pass
 
@@ -223,6 +225,9 @@ class Driver:
             return np.concatenate(self.rows) if self.rows else np.zeros((0, 11))
 
     def close(self) -> None:
+        """Stop spinning first: a thread left inside rclpy at exit aborts the process."""
+        self._stop.set()
+        self.thread.join(5.0)
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
 

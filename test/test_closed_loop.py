@@ -1,0 +1,154 @@
+"""Acceptance of the main job: the real loop through ROS and CAN against the offline simulator.
+
+closed_loop (installed executable) starts speed_controller, drive_bridge, motor_sim
+and mcap_recorder as separate processes over a python-can-remote server and runs
+config/scenarios/closed_loop.yaml's load_step_600 in lockstep: 600 r/min from rest,
+3 N m applied at 0.6 s and removed at 1.1 s, Ts = 1 ms, the same plant, gains and
+shaper as the offline simulator (experiments/simulate.py).
+
+Stated tolerance (docs/closed_loop.md): with the time origins aligned (the pre-roll
+sample and the lockstep hold before each breakpoint, experiments/loop_compare.py)
+the only difference left is the CAN quantisation (omega 1e-4 rad/s, currents 1 mA,
+voltages 10 mV), which moves the speed by a few 1e-3 rad/s. The test allows
+speed RMS <= 0.01 rad/s (0.1 r/min) and max <= 0.05 rad/s over all 1600 samples, times
+within 2 ms and speed metrics within 0.2 r/min. Measured here: RMS 0.001 rad/s, max
+0.003 rad/s, every metric equal within 0.01 r/min and 0 ms. A one-sample slip of the
+setpoint or the load (what the alignment prevents) gives about 0.3 rad/s RMS and 8 r/min
+on the load drop, far outside.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import executable
+from pmsm_control.experiments.metrics import METRIC_KEYS
+from pmsm_control.experiments.simulate import TRACE_COLUMNS
+
+
+def run_closed_loop(env, *args, timeout=600):
+    return subprocess.run([str(executable('closed_loop')), *args], env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def children_of(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc, by id)."""
+    out = []
+    for d in Path('/proc').iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / 'stat').read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(')', 1)[1].split()[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f'/proc/{pid}/stat')
+    return stat.exists() and stat.read_text().rsplit(')', 1)[1].split()[0] != 'Z'
+
+
+def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path):
+    out = tmp_path / 'run'
+    r = run_closed_loop(ros_env, '--scenario', 'load_step_600', '--mode', 'lockstep',
+                        '--out', str(out))
+    assert r.returncode == 0, r.stderr[-3000:]
+    doc = json.loads((out / 'report.json').read_text())
+    assert str(out / 'report.md') in r.stdout           # it says where the files went
+    assert doc['samples'] == 1600 and doc['notes'] == []
+    c = doc['comparison']
+    assert c['samples'] == 1600
+    assert c['speed_rms'] <= 0.01 and c['speed_max_abs'] <= 0.05, c
+    m_loop, m_off = doc['metrics']['closed_loop'], doc['metrics']['offline']
+    assert m_off['load_up_drop_rpm'] < -10.0           # the load step is really in there
+    for key in METRIC_KEYS:
+        a, b = m_loop[key], m_off[key]
+        assert (a is None) == (b is None), key
+        if a is not None:
+            assert abs(a - b) <= (0.002 if key.endswith('_s') else 0.2), (key, a, b)
+    # the trace has the offline simulator's columns, and the load acts where planned
+    trace = np.genfromtxt(out / 'trace.csv', delimiter=',', names=True)
+    assert tuple(trace.dtype.names) == TRACE_COLUMNS
+    assert trace['load_torque'][600] == 3.0 and trace['load_torque'][599] == 0.0
+    assert np.all(np.isfinite(trace['d1_hat']))
+    # drive disabled at the end, every process ended, and the MCAP log finished
+    assert doc['drive_disabled_at_end'] is True
+    assert doc['motor_sim']['unanswered'] == 0
+    assert set(doc['exit_codes']) >= {'speed_controller', 'drive_bridge', 'motor_sim',
+                                      'can_server'}
+    bags = list((out / 'log').glob('*.mcap'))
+    assert bags and (out / 'log' / 'metadata.yaml').exists()
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    with AnyReader([out / 'log'], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as bag:
+        counts = {c.topic: c.msgcount for c in bag.connections}
+    assert counts.get('/drive/command', 0) >= 1600 and counts.get('/speed_ref', 0) >= 2
+
+
+def test_a_node_that_dies_ends_the_run_with_one_line_and_no_leftovers(ros_env, tmp_path):
+    out = tmp_path / 'run'
+    proc = subprocess.Popen([str(executable('closed_loop')), '--out', str(out),
+                             '--scenario', 'step_600', '--no-record'], env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        victim, seen = None, set()
+        deadline = time.monotonic() + 120
+        while victim is None and time.monotonic() < deadline and proc.poll() is None:
+            for pid in children_of(proc.pid):
+                seen.add(pid)
+                try:
+                    cmd = Path(f'/proc/{pid}/cmdline').read_bytes()
+                except OSError:
+                    continue
+                if b'motor_sim' in cmd and b'--params-file' in cmd:
+                    victim = pid
+            time.sleep(0.05)
+        assert victim is not None, 'motor_sim never started'
+        time.sleep(1.0)
+        os.kill(victim, signal.SIGKILL)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 2
+    lines = [ln for ln in err.splitlines() if ln.startswith('error:')]
+    assert len(lines) == 1 and 'motor_sim' in lines[0], err[-2000:]
+    seen.update(children_of(proc.pid))
+    assert not [p for p in seen if alive(p)], 'processes left behind'
+
+
+def test_startup_timeout_is_one_line_exit_2(ros_env, tmp_path):
+    r = run_closed_loop(ros_env, '--out', str(tmp_path / 'run'), '--startup-timeout', '0.5',
+                        '--no-record')
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith('error:')]
+    assert len(lines) == 1 and 'did not come up within 0.5 s' in lines[0], r.stderr[-2000:]
+
+
+@pytest.mark.parametrize('args, text', [
+    (['--scenario', 'nope'], "unknown scenario 'nope'"),
+    (['--scenarios', '/nonexistent.yaml'], '/nonexistent.yaml: no such file'),
+    (['--controller', 'lqr'], 'controller'),
+    (['--mode', 'fast'], '--mode'),
+    (['--stall-timeout', '0'], '--stall-timeout'),
+])
+def test_bad_arguments_are_one_line_exit_2(ros_env, tmp_path, args, text):
+    r = run_closed_loop(ros_env, '--out', str(tmp_path / 'run'), *args, timeout=120)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith('error:') and text in lines[0], r.stderr
+    assert not (tmp_path / 'run').exists()             # nothing started, nothing written
