@@ -12,9 +12,9 @@ the only difference left is the CAN quantisation (omega 1e-4 rad/s, currents 1 m
 voltages 10 mV), which moves the speed by a few 1e-3 rad/s. The test allows
 speed RMS <= 0.01 rad/s (0.1 r/min) and max <= 0.05 rad/s over all 1600 samples, times
 within 2 ms and speed metrics within 0.2 r/min. Measured here: RMS 0.001 rad/s, max
-0.003 rad/s, every metric equal within 0.01 r/min and 0 ms. A one-sample slip of the
-setpoint or the load (what the alignment prevents) gives about 0.3 rad/s RMS and 8 r/min
-on the load drop, far outside.
+0.003 rad/s, every metric equal within 0.01 r/min and 0 ms. Misalignment is far
+outside: a run with the law starting one sample late and restarting at both load steps
+differed by 0.26 rad/s RMS and by 8 r/min on the load drop.
 """
 from __future__ import annotations
 

@@ -144,6 +144,7 @@ class MotorSim(Node):
             self.protocol = DriveProtocol(v['dbc_file'] or None)
         except ProtocolError as exc:
             raise ConfigError('dbc_file', str(exc)) from None
+        self._theta_top = self.protocol.theta_lsb * 65536     # 2 pi on the raw grid
         self.inverter = Inverter(self._true_motor(self._scales), self.limits, settings)
         self.inverter.load_torque = check_number('load_torque', v['load_torque'])
         self.count = dict(invalid_frames=0, other_frames=0, error_frames=0,
@@ -217,9 +218,23 @@ class MotorSim(Node):
                 sample.k - self._last_status_k >= self._status_every:
             self._send_status(k8, state, faults)
             self._last_status_k = sample.k
-        for frame in self.protocol.encode_sample(k8, sample.omega, sample.theta,
+        for frame in self.protocol.encode_sample(k8, sample.omega, self._theta(sample.theta),
                                                  sample.i_d, sample.i_q):
             self.bus.send(to_message(frame))
+
+    def _theta(self, theta: float) -> float:
+        """theta, kept off the top raw code of the DBC's 16-bit angle.
+
+        Work-around: the DBC's maximum 6.283089433 lies below 65535 LSB =
+        6.28308943338, so encoding an angle that rounds to raw 65535 fails
+        (cantools range check). Such an angle (within 1.5 LSB below 2 pi) is sent
+        as raw 65534, one LSB (1e-4 rad) off; angles nearer 2 pi wrap to 0 anyway.
+        """
+        lsb = self.protocol.theta_lsb
+        top = self._theta_top
+        if top - 1.5 * lsb <= theta < 2.0 * math.pi - 0.5 * lsb:
+            return top - 2.0 * lsb
+        return theta
 
     def _send_status(self, k8: int, state: int, faults: int) -> None:
         self.bus.send(to_message(self.protocol.encode_status(k8, state, faults,

@@ -1,0 +1,168 @@
+#!/usr/bin/env python3
+"""Figures of the closed loop of the real nodes (closed_loop), beside a same-run baseline.
+
+    tools/run-local .venv/bin/python benchmarks/bench_closed_loop.py [--duration 60]
+        [--lockstep-duration 5] [--skip-realtime] [--skip-lockstep]
+
+One invocation measures, in this order and on this machine:
+
+1. baseline: a bare python-can-remote frame round trip between two processes (this
+   one sends an 8-byte frame, an echo process sends it back), p50/p99, and the
+   round trips per second back to back: the floor under both loop figures;
+2. real time: closed_loop --mode realtime for ``--duration`` s at 1 kHz: missed
+   cycles of motor_sim's deadline clock (target 0), wake-up lateness, and the
+   feedback-to-command latency measured at motor_sim (feedback frames sent ->
+   answering DriveCommand received, target p99 <= 1 ms); the CAN bus load it put on
+   the bus (frames counted by motor_sim, worst-case stuffing, 1 Mbit/s) beside the
+   DBC's nominal load (protocol.bus_load);
+3. lockstep: closed_loop --mode lockstep for ``--lockstep-duration`` simulated s:
+   periods per second through the full path (motor_sim -> CAN -> drive_bridge ->
+   ROS -> speed_controller -> ROS -> drive_bridge -> CAN -> motor_sim; target >= 2000).
+
+Absolute times depend on the machine and its load (the figures say how loaded it
+was); the ratios to the baseline are what carries over.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from pmsm_control.drive_can.bus import close_bus, open_bus  # noqa: E402
+from pmsm_control.drive_can.protocol import DriveProtocol, frame_bits  # noqa: E402
+from pmsm_control.nodes.bringup import Bringup, child_env, executable_dir  # noqa: E402
+
+ECHO = '''
+import sys, can
+bus = can.Bus(interface="remote", channel=sys.argv[1])
+print("ready", flush=True)
+while True:
+    m = bus.recv(1.0)
+    if m is not None:
+        if m.arbitration_id == 0x7FF:
+            break
+        bus.send(can.Message(arbitration_id=m.arbitration_id + 1, data=m.data, is_extended_id=False))
+bus.shutdown()
+'''
+
+
+def baseline(tmp: Path, n: int = 3000) -> dict:
+    """Round trip of one frame through the python-can-remote server and an echo process."""
+    import can
+    with Bringup(tmp / 'baseline', child_env()) as b:
+        url = b.start_can_server()
+        echo = subprocess.Popen([sys.executable, '-c', ECHO, url], stdout=subprocess.PIPE,
+                                text=True, env=child_env())
+        try:
+            echo.stdout.readline()
+            bus = open_bus('remote', url)
+            msg = can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False)
+            rtt = []
+            for _ in range(200):                          # warm-up
+                bus.send(msg)
+                bus.recv(2.0)
+            t_all = time.perf_counter()
+            for _ in range(n):
+                t0 = time.perf_counter()
+                bus.send(msg)
+                if bus.recv(2.0) is None:
+                    raise RuntimeError('echo did not answer')
+                rtt.append(time.perf_counter() - t0)
+            t_all = time.perf_counter() - t_all
+            bus.send(can.Message(arbitration_id=0x7FF, data=b'', is_extended_id=False))
+            close_bus(bus)
+        finally:
+            echo.wait(10)
+    r = np.asarray(rtt)
+    return {'rtt_p50_ms': 1e3 * np.percentile(r, 50), 'rtt_p99_ms': 1e3 * np.percentile(r, 99),
+            'round_trips_per_s': n / t_all}
+
+
+def closed_loop(tmp: Path, mode: str, duration: float, name: str) -> dict:
+    """One closed_loop run of a constant-speed scenario with a load step; its report."""
+    scen = tmp / f'{name}.yaml'
+    scen.write_text(
+        'defaults: {control_period: 1.0e-3}\nscenarios:\n'
+        f'  - name: {name}\n    duration: {duration}\n'
+        '    speed_ref: [[0.0, 62.831853]]\n'
+        f'    load_torque: [[0.0, 0.5], [{duration / 2:g}, 1.5]]\n')
+    out = tmp / name
+    t0 = time.perf_counter()
+    r = subprocess.run([str(executable_dir() / 'closed_loop'), '--scenarios', str(scen),
+                        '--scenario', name, '--mode', mode, '--out', str(out), '--no-record',
+                        '--stall-timeout', '60'],
+                       capture_output=True, text=True, env=child_env(),
+                       timeout=duration * 20 + 300)
+    if r.returncode != 0:
+        raise SystemExit(f'closed_loop {mode} failed: {r.stderr.strip()[-500:]}')
+    doc = json.loads((out / 'report.json').read_text())
+    doc['bench_wall_s'] = time.perf_counter() - t0
+    return doc
+
+
+def bus_load(stats: dict, proto: DriveProtocol, bitrate: float = 1e6) -> float:
+    """Measured load: frames motor_sim sent and received over its running time."""
+    wall = stats['wall_s']
+    bits = (stats['periods'] * (frame_bits(proto.length(proto.motion_id)) +
+                                frame_bits(proto.length(proto.current_id))) +
+            stats['status_frames'] * frame_bits(proto.length(proto.status_id)) +
+            stats['commands'] * frame_bits(proto.length(proto.command_id)))
+    return bits / wall / bitrate
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--duration', type=float, default=60.0, help='real-time run [s] (default 60)')
+    p.add_argument('--lockstep-duration', type=float, default=5.0,
+                   help='simulated s of the lockstep run (default 5)')
+    p.add_argument('--skip-realtime', action='store_true')
+    p.add_argument('--skip-lockstep', action='store_true')
+    args = p.parse_args()
+    proto = DriveProtocol()
+    print(f'load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs')
+    with tempfile.TemporaryDirectory(prefix='bench_closed_loop-') as d:
+        tmp = Path(d)
+        base = baseline(tmp)
+        print(f"baseline  python-can-remote frame round trip (2 processes): p50 "
+              f"{base['rtt_p50_ms']:.3f} ms, p99 {base['rtt_p99_ms']:.3f} ms, "
+              f"{base['round_trips_per_s']:.0f} round trips/s")
+        nominal = proto.bus_load(1e6)
+        print(f'bus load  nominal (DBC cycle times, worst-case stuffing, 1 Mbit/s): '
+              f'{100 * nominal:.1f} %')
+        if not args.skip_realtime:
+            rt = closed_loop(tmp, 'realtime', args.duration, 'bench_realtime')
+            s = rt['motor_sim']
+            print(f"realtime  {s['periods']} periods in {s['wall_s']:.1f} s: missed cycles "
+                  f"{s['missed']} (target 0), lateness p50 {1e3 * s['lateness_p50_s']:.3f} ms "
+                  f"p99 {1e3 * s['lateness_p99_s']:.3f} ms max {1e3 * s['lateness_max_s']:.3f} ms")
+            print(f"realtime  feedback -> command latency at motor_sim: p50 "
+                  f"{1e3 * s['latency_p50_s']:.3f} ms, p99 {1e3 * s['latency_p99_s']:.3f} ms "
+                  f"(target p99 <= 1 ms), max {1e3 * s['latency_max_s']:.3f} ms; "
+                  f"{s['latency_n']} of {s['periods']} samples answered; p50 = "
+                  f"{s['latency_p50_s'] / (base['rtt_p50_ms'] / 1e3):.1f} x baseline round trip")
+            print(f"realtime  drive state at the end {s['state']}, faults "
+                  f"{','.join(s['faults']) or 'none'}, trips {s['trips']}")
+            print(f'realtime  measured bus load: {100 * bus_load(s, proto):.1f} %')
+        if not args.skip_lockstep:
+            ls = closed_loop(tmp, 'lockstep', args.lockstep_duration, 'bench_lockstep')
+            s = ls['motor_sim']
+            print(f"lockstep  {s['periods']} periods in {s['wall_s']:.2f} s: "
+                  f"{s['periods_per_s']:.0f} periods/s through the full path (target >= 2000) = "
+                  f"{s['periods_per_s'] / base['round_trips_per_s']:.2f} x the bare round-trip rate; "
+                  f"speed vs offline RMS {ls['comparison']['speed_rms']:.2g} rad/s")
+    print(f'load average after: {os.getloadavg()[0]:.2f}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
