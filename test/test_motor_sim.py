@@ -187,3 +187,19 @@ def test_bad_parameters_are_one_line_and_exit_2(tmp_path):
                         '-p', 'channel:=vcan9', log_name='motor_sim-socketcan')
         assert child.popen.wait(60) == 2
         assert 'vcan9' in child.tail() and 'ip link' in child.tail()
+
+
+def test_every_angle_below_2pi_can_be_encoded():
+    import math
+
+    import numpy as np
+
+    from pmsm_control.nodes.motor_sim import wire_theta
+    lsb = PROTO.theta_lsb
+    for th in np.concatenate([np.linspace(0.0, 3 * lsb, 50),
+                              np.linspace(2 * math.pi - 4 * lsb, 2 * math.pi - 1e-15, 4000)]):
+        sent = wire_theta(float(th), lsb)
+        _, data = PROTO.encode_motion(0, 1.0, sent)
+        got = PROTO.decode(PROTO.motion_id, data).theta
+        err = min(abs(got - th), 2 * math.pi - abs(got - th))   # on the circle
+        assert err <= 1.6 * lsb
