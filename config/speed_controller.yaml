@@ -1,0 +1,65 @@
+# Parameters of the speed_controller node (docs/speed_controller.md), SI units.
+# Every value equals its dataclass default (test_speed_controller_params.py);
+# regenerate: python -m pmsm_control.control.speed_controller_params yaml
+# Use: ros2 run pmsm_control speed_controller --ros-args --params-file <this file>
+speed_controller:
+  ros__parameters:
+    controller: bntsmc_ftdo  # active law: one of pi, bc_ndo, ntsmc_do, bntsmc, bntsmc_ftdo
+    control_period: 0.001  # [s] Ts: period of the /drive/state samples (read-only)
+    state_timeout: 0.02  # [s] no state this long -> zero command, enable=0
+    speed_limit: 125.0  # [rad/s] largest |setpoint|; larger ones are clamped
+    transfer_tau: 0.02  # [s] decay time of the bumpless-transfer offset (0: none)
+    motor:
+      R_s: 0.92  # stator phase resistance [Ohm] (read-only)
+      L_d: 0.003325  # d-axis inductance [H] (read-only)
+      L_q: 0.003325  # q-axis inductance [H] (read-only)
+      Phi: 0.32  # permanent-magnet flux linkage [Wb] (read-only)
+      J: 0.0027  # rotor + load inertia [kg m^2] (read-only)
+      B: 0.0005  # viscous friction [N m s/rad]; not in the paper (NOTES.md) (read-only)
+      n_p: 4  # pole pairs (read-only)
+    limits:
+      V_dc: 311.0  # [V] DC-link voltage; the voltage command is limited to |u_dq| <= V_dc/sqrt(3)
+      i_max: 10.0  # [A] current limit of the drive (peak i_q); every law keeps i_q inside it
+    shaper:
+      tau: 0.03  # s, time constant of each of the three lags (0: no shaping)
+    pi:
+      speed_kp: 0.38197186342054884  # A/(rad/s): paper's 0.04 A per r/min
+      speed_ki: 4.7746482927568605  # A/(rad/s)/s: paper's 0.5 A per r/min per s
+      speed_period: 0.01  # s, speed-loop sample period (paper: 10 ms)
+      current_kp: 9.0  # V/A, both current PIs (paper)
+      current_ki: 100.0  # V/(A s), both current PIs (paper)
+      decoupling: true  # dq decoupling + back-EMF feedforward
+    bc_ndo:
+      c1: 500.0  # 1/s, speed error e1 (as the paper's c1)
+      c2: 1200.0  # 1/s, x2 = a i_q error e2 (as the paper's k2)
+      c3: 1800.0  # 1/s, d-axis current error (as the paper's k4)
+      l: 12.0  # 1/s, load NDO bandwidth, matched to the FTDO's convergence
+      l2: 100.0  # 1/s, q-axis NDO bandwidth (electrical model error)
+    ntsmc_do:
+      beta: 300.0  # surface s = x1 + e1^(p/q)/beta: beta in (rad/s)^(p/q) per rad
+      p: 7  # odd, 1 < p/q < 2
+      q: 5  # odd
+      eta: 1200.0  # rad/s^2, switching gain (covers the observer error)
+      phi: 0.02  # rad, boundary layer of sat(s/phi) (0: sgn)
+      l: 12.0  # 1/s, observer bandwidth, matched to the FTDO's convergence
+      speed_period: 0.001  # s, speed-loop period (multiple of Ts)
+      current_kp: 9.0  # V/A, current PIs (as the PI cascade)
+      current_ki: 100.0  # V/(A s)
+      decoupling: true  # dq decoupling feedforward in the current PIs
+    bntsmc:
+      c1: 500.0  # 1/s, backstepping gain, x2* = x1*' - d1 - c1 e1
+      beta1: 2.0  # surface s1 = e2 + beta1 int e2^(p1/q1), eq. (8)
+      p1: 7  # numerator of the exponent p1/q1 of the terminal sliding surface (dimensionless, odd, 1 < p1/q1 < 2)
+      q1: 5  # denominator of the exponent p1/q1 of the terminal sliding surface (dimensionless, odd, 1 < p1/q1 < 2)
+      k1: 10.0  # rad/s^3, reaching law s1' = -k1 sgn(s1) - k2 s1, eq. (12)
+      k2: 1200.0  # 1/s
+      beta2: 10.0  # surface s2 = e3 + beta2 int e3^(p2/q2), eq. (15)
+      p2: 7  # numerator of the exponent p2/q2 of the terminal sliding surface (dimensionless, odd, 1 < p2/q2 < 2)
+      q2: 5  # denominator of the exponent p2/q2 of the terminal sliding surface (dimensionless, odd, 1 < p2/q2 < 2)
+      k3: 50.0  # A/s, reaching law s2' = -k3 sgn(s2) - k4 s2, eq. (16)
+      k4: 1800.0  # 1/s
+    ftdo:
+      lambda0: 50.0  # - , gain of the z0 (speed) channel
+      lambda1: 50.0  # - , gain of the z1 (d1) channel
+      lambda2: 50.0  # - , gain of the z2 (d1') channel
+      L1: 20.0  # rad/s^3, Lipschitz constant assumed for d1' (eq. 23)

@@ -1,0 +1,319 @@
+"""The speed_controller's parameters, generated from the dataclasses (no ROS import).
+
+Every parameter of the node is a field of one frozen dataclass, flattened to a dotted
+ROS name ``<section>.<field>``:
+
+- ``LoopSettings`` (no prefix): controller, control_period, state_timeout, ...
+- ``MotorParams`` (``motor.``) and ``DriveLimits`` (``limits.``), model/params.py
+- ``ShaperGains`` (``shaper.``) and every gain section of every controller
+  (``pi.``, ``bntsmc.``, ...: ``registry.ALL_SECTIONS``, the sections of
+  config/controllers.yaml), so that a switch of ``controller`` finds all gains declared.
+
+``parameter_specs()`` lists them with default, type, description (the field's inline
+comment in its dataclass, which carries the unit), range and read-only flag; the node
+turns each into a ``ParameterDescriptor``. A gain added to a dataclass is therefore
+declared without anybody touching the node. ``build_config(values)`` turns a flat
+mapping back into validated dataclasses plus the cross-checks no single dataclass can
+make, raising ``ConfigError`` naming the key; the node calls it on every change
+*before* touching the running law.
+
+Read-only (a live change is unsafe, change them by restarting with a params file):
+- ``control_period``: the law's Ts must equal the drive's sample period, which the
+  drive sets, not the operator; a wrong Ts detunes every discrete integrator.
+- ``motor.*``: they describe the machine bolted to the inverter, which does not change
+  while it runs; a live typo in the nominal model (say Phi) moves the current
+  reference of a running drive at once. Robustness is tuned through the gains.
+Everything else (gains, shaper.tau, limits, controller, state_timeout, speed_limit,
+transfer_tau) may change live: the node hands over bumplessly (control/bumpless.py).
+"""
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import io
+import math
+import re
+import tokenize
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any, Mapping, NamedTuple
+
+from pmsm_control.config_errors import ConfigError, check_number, load_yaml_mapping
+from pmsm_control.model.params import DriveLimits, MotorParams, dataclass_from_mapping
+
+INF = math.inf
+
+
+def _range(lo: float, hi: float, step: float = 0.0) -> dict:
+    return {'range': (lo, hi, step)}
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """Node-level settings of the sampled loop (ROS names without prefix)."""
+
+    controller: str = 'bntsmc_ftdo'  # active law: one of pi, bc_ndo, ntsmc_do, bntsmc, bntsmc_ftdo
+    control_period: float = field(default=1.0e-3, metadata=_range(1.0e-5, 1.0))  # [s] Ts: period of the /drive/state samples
+    state_timeout: float = field(default=0.02, metadata=_range(1.0e-4, 10.0))  # [s] no state this long -> zero command, enable=0
+    speed_limit: float = field(default=125.0, metadata=_range(0.0, 1.0e4))  # [rad/s] largest |setpoint|; larger ones are clamped
+    transfer_tau: float = field(default=0.02, metadata=_range(0.0, 10.0))  # [s] decay time of the bumpless-transfer offset (0: none)
+
+    def validate(self, prefix: str = '') -> None:
+        """Checks of each field and between them; keys have no prefix (top-level names)."""
+        from pmsm_control.control.registry import CONTROLLERS
+
+        if self.controller not in CONTROLLERS:
+            raise ConfigError('controller', f'unknown controller {self.controller!r} '
+                              f'(known: {", ".join(sorted(CONTROLLERS))})')
+        check_number('control_period', self.control_period, minimum=0.0, strict=True)
+        check_number('state_timeout', self.state_timeout, minimum=0.0, strict=True)
+        check_number('speed_limit', self.speed_limit, minimum=0.0)
+        check_number('transfer_tau', self.transfer_tau, minimum=0.0)
+        if self.state_timeout < 2.0 * self.control_period:
+            raise ConfigError('state_timeout', f'must be >= 2 control periods '
+                              f'({2 * self.control_period:g} s), got {self.state_timeout:g}')
+
+
+READ_ONLY_SECTIONS = ('motor',)
+READ_ONLY_NAMES = ('control_period',)
+
+
+class ParamSpec(NamedTuple):
+    """One ROS parameter: what the node declares (ParameterDescriptor fields)."""
+
+    name: str            # dotted ROS name, e.g. 'bntsmc.c1'
+    default: Any         # float, int or str (the dataclass default)
+    type: str            # 'double', 'integer', 'bool' or 'string'
+    description: str     # the field's inline comment (with unit)
+    read_only: bool
+    range: tuple | None  # (from, to, step) or None
+    constraints: str     # human-readable; ParameterDescriptor.additional_constraints
+
+
+def _sections() -> dict[str, type]:
+    """Prefix -> dataclass of every parameter group, in declaration order."""
+    from pmsm_control.control.registry import ALL_SECTIONS
+
+    out: dict[str, type] = {'': LoopSettings, 'motor': MotorParams, 'limits': DriveLimits}
+    out.update((section, ALL_SECTIONS[section]) for section in ALL_SECTIONS)  # shaper, gains
+    return out
+
+
+def field_comments(cls: type) -> dict[str, str]:
+    """Inline ``# comment`` of each field line in the source of dataclass ``cls``."""
+    try:
+        source = inspect.getsource(cls)
+    except (OSError, TypeError):
+        return {}
+    names = {f.name for f in dataclasses.fields(cls)}
+    out: dict[str, str] = {}
+    line_name: dict[int, str] = {}
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type == tokenize.NAME and tok.string in names and tok.start[0] not in line_name:
+            line_text = tok.line.lstrip()
+            if re.match(rf'{tok.string}\s*:', line_text):
+                line_name[tok.start[0]] = tok.string
+        elif tok.type == tokenize.COMMENT and tok.start[0] in line_name:
+            out.setdefault(line_name[tok.start[0]], tok.string.lstrip('#').strip())
+    return out
+
+
+#: descriptions of fields that carry no inline comment in their dataclass
+_DESCRIPTIONS = {
+    'limits.V_dc': '[V] DC-link voltage; the voltage command is limited to |u_dq| <= V_dc/sqrt(3)',
+    'limits.i_max': '[A] current limit of the drive (peak i_q); every law keeps i_q inside it',
+}
+
+
+def _exponent_doc(field_name: str) -> str:
+    """Description of an uncommented exponent field p<i>/q<i> (eqs. 8, 15)."""
+    i = field_name[1:]
+    part = 'numerator' if field_name[0] == 'p' else 'denominator'
+    return (f'{part} of the exponent p{i}/q{i} of the terminal sliding surface '
+            f'(dimensionless, odd, 1 < p{i}/q{i} < 2)')
+
+
+def _spec(prefix: str, f: dataclasses.Field, default: Any, comment: str) -> ParamSpec:
+    name = f'{prefix}.{f.name}' if prefix else f.name
+    comment = comment or _DESCRIPTIONS.get(name, '')
+    if not comment and re.fullmatch(r'[pq]\d+', f.name):
+        comment = _exponent_doc(f.name)
+    read_only = prefix in READ_ONLY_SECTIONS or name in READ_ONLY_NAMES
+    rng = f.metadata.get('range')
+    if isinstance(default, bool):
+        kind, rng, constraints = 'bool', None, 'true or false'
+    elif isinstance(default, int):
+        kind = 'integer'
+        if rng is None and re.fullmatch(r'[pq]\d*', f.name):
+            # Exponent numerator/denominator of e^(p/q): odd (eqs. 8, 15); step 2 from 1
+            # lets rclpy reject an even value before the law is even built.
+            rng = (1, 99, 2)
+        elif rng is None:
+            rng = (1, 1000, 1)
+        constraints = 'positive odd integer; 1 < p/q < 2' if rng[2] == 2 else 'integer >= 1'
+    elif isinstance(default, float):
+        kind = 'double'
+        if rng is None:  # gains and physical parameters are positive (validate() decides > vs >=)
+            rng = (0.0, INF, 0.0)
+        constraints = f'finite, in [{rng[0]:g}, {rng[1]:g}]'
+    elif isinstance(default, str):
+        kind, rng, constraints = 'string', None, ''
+    else:
+        raise RuntimeError(f'{name}: unsupported parameter type {type(default).__name__}')
+    if name == 'controller':
+        from pmsm_control.control.registry import CONTROLLERS
+        constraints = 'one of ' + ', '.join(sorted(CONTROLLERS))
+    return ParamSpec(name, default, kind, comment, read_only, rng, constraints)
+
+
+@lru_cache(maxsize=1)
+def parameter_specs() -> tuple[ParamSpec, ...]:
+    """Every parameter of the node, generated from the dataclasses' fields and defaults."""
+    specs = []
+    for prefix, cls in _sections().items():
+        comments = field_comments(cls)
+        defaults = cls()
+        for f in dataclasses.fields(cls):
+            specs.append(_spec(prefix, f, getattr(defaults, f.name), comments.get(f.name, '')))
+    return tuple(specs)
+
+
+def defaults() -> dict[str, Any]:
+    """Flat mapping name -> default of every parameter."""
+    return {s.name: s.default for s in parameter_specs()}
+
+
+@dataclass(frozen=True)
+class SpeedControllerConfig:
+    """Validated parameters of the node, grouped back into their dataclasses."""
+
+    loop: LoopSettings
+    motor: MotorParams
+    limits: DriveLimits
+    shaper: Any                      # ShaperGains
+    gains: dict                      # section -> gains dataclass (all sections)
+
+    def make_controller(self, name: str | None = None):
+        """A fresh controller (``name`` or the configured one) from these parameters."""
+        from pmsm_control.control.registry import make_controller
+
+        return make_controller(name or self.loop.controller, self.gains, self.motor,
+                               self.limits, self.loop.control_period)
+
+    def make_shaper(self):
+        from pmsm_control.control.shaper import ReferenceShaper
+
+        return ReferenceShaper(self.shaper.tau, self.loop.control_period)
+
+
+def build_config(values: Mapping[str, Any]) -> SpeedControllerConfig:
+    """Validate a flat name -> value mapping (missing names keep their default).
+
+    Raises ConfigError naming the offending parameter: unknown name, wrong type,
+    a dataclass's own check (positive gains, odd p/q with 1 < p/q < 2, ...), or a
+    cross-check between groups (``check_consistency``).
+    """
+    grouped: dict[str, dict] = {prefix: {} for prefix in _sections()}
+    for name, value in values.items():
+        prefix, _, key = name.rpartition('.')
+        if prefix not in grouped:
+            raise ConfigError(name, 'unknown parameter')
+        grouped[prefix][key] = value
+    objs = {prefix: _from_mapping(cls, grouped[prefix], prefix)
+            for prefix, cls in _sections().items()}
+    config = SpeedControllerConfig(
+        loop=objs.pop(''), motor=objs.pop('motor'), limits=objs.pop('limits'),
+        shaper=objs.pop('shaper'), gains=objs)
+    check_consistency(config)
+    return config
+
+
+def _from_mapping(cls: type, data: dict, prefix: str):
+    if prefix:
+        return dataclass_from_mapping(cls, data, prefix)
+    try:  # top-level names: dataclass_from_mapping always writes '<prefix>.<key>'
+        return dataclass_from_mapping(cls, data, '_')
+    except ConfigError as exc:
+        raise ConfigError(exc.key.removeprefix('_.'), exc.reason) from None
+
+
+def check_consistency(config: SpeedControllerConfig) -> None:
+    """Cross-checks between groups that no dataclass can make alone."""
+    motor, limits, loop = config.motor, config.limits, config.loop
+    u_max = limits.u_max
+    if limits.i_max * motor.R_s >= u_max:
+        raise ConfigError('limits.i_max', f'R_s * i_max = {limits.i_max * motor.R_s:g} V '
+                          f'exceeds the voltage limit V_dc/sqrt(3) = {u_max:g} V')
+    back_emf = motor.n_p * motor.Phi * loop.speed_limit
+    if back_emf >= u_max:
+        raise ConfigError('speed_limit', f'back-EMF n_p Phi speed_limit = {back_emf:g} V reaches '
+                          f'the voltage limit V_dc/sqrt(3) = {u_max:g} V (limits.V_dc = '
+                          f'{limits.V_dc:g}); the setpoint could not be held')
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """ROS params-file nesting ({'bntsmc': {'c1': 1.0}}) to dotted names."""
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f'{prefix}.{key}' if prefix else str(key)
+        if isinstance(value, Mapping):
+            out.update(flatten(value, name))
+        else:
+            out[name] = value
+    return out
+
+
+def load_params_file(path, node_name: str = 'speed_controller') -> dict[str, Any]:
+    """Flat parameters of ``node_name`` from a ROS 2 params file (``ros__parameters``)."""
+    data = load_yaml_mapping(path)
+    try:
+        params = data[node_name]['ros__parameters']
+    except (KeyError, TypeError):
+        raise ConfigError(str(path), f'no {node_name}: ros__parameters: mapping') from None
+    return flatten(params)
+
+
+def _yaml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, float):
+        text = repr(v)
+        return text if ('.' in text or 'e' in text or 'inf' in text) else text + '.0'
+    return str(v)
+
+
+def render_params_yaml(node_name: str = 'speed_controller') -> str:
+    """config/speed_controller.yaml: every default, nested by section, described."""
+    lines = ['# Parameters of the speed_controller node (docs/speed_controller.md), SI units.',
+             '# Every value equals its dataclass default (test_speed_controller_params.py);',
+             '# regenerate: python -m pmsm_control.control.speed_controller_params yaml',
+             '# Use: ros2 run pmsm_control speed_controller --ros-args --params-file <this file>',
+             f'{node_name}:', '  ros__parameters:']
+    section = None
+    for s in parameter_specs():
+        prefix, _, key = s.name.rpartition('.')
+        if prefix != section:
+            section = prefix
+            if prefix:
+                lines.append(f'    {prefix}:')
+        indent = '      ' if prefix else '    '
+        ro = ' (read-only)' if s.read_only else ''
+        lines.append(f'{indent}{key}: {_yaml_value(s.default)}  # {s.description}{ro}')
+    return '\n'.join(lines) + '\n'
+
+
+def render_markdown_table() -> str:
+    """The parameter table of docs/speed_controller.md (checked by a test)."""
+    rows = ['| parameter | type | default | range / constraint | live | description |',
+            '|---|---|---|---|---|---|']
+    for s in parameter_specs():
+        desc = s.description.replace('|', '\\|')
+        rows.append(f'| `{s.name}` | {s.type} | `{_yaml_value(s.default)}` | '
+                    f'{s.constraints.replace("|", "/")} | {"no" if s.read_only else "yes"} | {desc} |')
+    return '\n'.join(rows) + '\n'
+
+
+if __name__ == '__main__':  # regenerate: python -m pmsm_control.control.speed_controller_params yaml|markdown
+    import sys
+
+    print({'yaml': render_params_yaml, 'markdown': render_markdown_table}[sys.argv[1]](), end='')

@@ -1,0 +1,309 @@
+"""The installed speed_controller in its own process, driven from this pytest process.
+
+A test node here plays the drive: it publishes /drive/state, waits for the
+/drive/command answering it, and steps the core's plant model (model/pmsm.py) by
+control_period: a lockstep closed loop at 1 kHz-equivalent (no wall-clock timing).
+Parameters are set through rclpy's AsyncParameterClient (the set_parameters
+services), exactly what `ros2 param set` uses.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import time
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from std_msgs.msg import Float64, Float64MultiArray
+
+from conftest import Proc
+from pmsm_control.drive_can.protocol import ENABLED, status_word
+from pmsm_control.model.pmsm import PMSM
+from pmsm_control.nodes.ros_msgs import (LOOP_QOS, SETPOINT_QOS, DriveState, pack_state,
+                                         unpack_command)
+
+TS = 1e-3
+ENABLED_WORD = float(status_word(ENABLED, 0))
+LOAD = 0.5   # N m, the paper's start load
+#: seq continues across the tests: they all talk to the same node process
+SEQ = itertools.count()
+DEFAULTS = dict(controller='bntsmc_ftdo', bntsmc__p1=7, bntsmc__q1=5, bntsmc__k2=1200.0,
+                state_timeout=1.0)
+
+
+@pytest.fixture(scope='module')
+def ros():
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+@pytest.fixture(scope='module')
+def controller(tmp_path_factory):
+    """One speed_controller process for the module (start-up loads numba: seconds).
+
+    Each test puts it into the state it needs through parameters and reads
+    counters as differences, so the tests also run alone (-k).
+    """
+    tmp = tmp_path_factory.mktemp('speed_controller')
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
+               ROS_LOG_DIR=str(tmp / 'ros_log'))
+    proc = Proc('speed_controller', ['--ros-args', '-p', 'state_timeout:=1.0'], env, tmp)
+    yield proc
+    rc = proc.stop()
+    out = proc.log_path.read_text(errors='replace')
+    assert rc == 0 and 'Traceback' not in out, out
+
+
+class Drive:
+    """Test node: the drive side of the loop plus parameter client and diagnostics."""
+
+    def __init__(self):
+        self.node = rclpy.create_node('test_drive')
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.state_pub = self.node.create_publisher(Float64MultiArray, '/drive/state', LOOP_QOS)
+        self.ref_pub = self.node.create_publisher(Float64, '/speed_ref', SETPOINT_QOS)
+        self.commands = []
+        self.node.create_subscription(Float64MultiArray, '/drive/command',
+                                      lambda m: self.commands.append(unpack_command(m)), LOOP_QOS)
+        self.diag = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.params = AsyncParameterClient(self.node, 'speed_controller')
+        self.plant = PMSM()
+        self.plant.step(0.0, 0.0, 0.0, TS)     # load the compiled kernel now, not mid-loop
+        self.plant.reset()
+        self.seq = next(SEQ)
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            if st.name == 'speed_controller: control loop':
+                self.diag = {kv.key: kv.value for kv in st.values}
+
+    def spin_until(self, pred, timeout, what):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pred():
+                return
+            self.executor.spin_once(timeout_sec=0.01)
+        pytest.fail(f'timed out after {timeout:g} s waiting for {what}')
+
+    def connect(self, timeout=90.0):
+        """Wait for the node: parameter services up, loop topics matched."""
+        self.spin_until(lambda: self.params.services_are_ready(), timeout, 'parameter services')
+        self.spin_until(lambda: self.state_pub.get_subscription_count() > 0
+                        and self.node.count_publishers('/drive/command') > 0
+                        and self.ref_pub.get_subscription_count() > 0, timeout, 'loop topics')
+
+    def set_ref(self, r):
+        self.ref_pub.publish(Float64(data=float(r)))
+
+    def publish_state(self, seq=None):
+        seq = self.seq if seq is None else seq
+        p = self.plant
+        self.state_pub.publish(pack_state(DriveState(
+            seq, seq * TS, p.omega, p.theta, p.i_d, p.i_q, 311.0, ENABLED_WORD)))
+
+    def exchange(self, timeout=5.0):
+        """One lockstep sample: state out, wait for its command, step the plant by Ts."""
+        seq = self.seq
+        self.publish_state()
+        n = len(self.commands)
+        self.spin_until(lambda: any(c.seq == seq for c in self.commands[n - 1:]), timeout,
+                        f'the command answering seq {seq}')
+        cmd = next(c for c in self.commands[n - 1:] if c.seq == seq)
+        self.plant.step(cmd.u_d, cmd.u_q, LOAD, TS)
+        self.seq = next(SEQ)
+        return cmd
+
+    def run(self, n):
+        return [self.exchange() for _ in range(n)]
+
+    def call(self, future, timeout=10.0):
+        self.spin_until(future.done, timeout, 'a parameter service reply')
+        return future.result()
+
+    def set(self, **values):
+        """set_parameters (one at a time, like `ros2 param set`); results in order."""
+        params = [Parameter(k.replace('__', '.'), value=v) for k, v in values.items()]
+        return self.call(self.params.set_parameters(params)).results
+
+    def get(self, name):
+        return Parameter.from_parameter_msg(
+            _named(name, self.call(self.params.get_parameters([name])).values[0])).value
+
+    def wait_diag(self, pred, what, timeout=5.0):
+        self.diag = {}
+        self.spin_until(lambda: self.diag and pred(self.diag), timeout, what)
+        return self.diag
+
+    def counters(self, diag=None):
+        """Integer counters of ``diag`` (default: the next diagnostics message)."""
+        d = diag or self.wait_diag(lambda d: True, 'diagnostics')
+        return {k: int(v) for k, v in d.items() if v.lstrip('-').isdigit()}
+
+    def fresh_start(self, **params):
+        """Defaults plus ``params``; wait until the node awaits a new drive (restart)."""
+        self.connect()
+        assert all(r.successful for r in self.set(state_timeout=0.05)), 'state_timeout'
+        self.wait_diag(lambda d: d['state'] in ('stale', 'waiting'), 'the node to wait')
+        results = self.set(**{**DEFAULTS, **params})
+        assert all(r.successful for r in results), [r.reason for r in results]
+        return self.counters()
+
+    def close(self):
+        self.node.destroy_node()
+
+
+def _named(name, value_msg):
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    return ParameterMsg(name=name, value=value_msg)
+
+
+@pytest.fixture
+def drive(ros):
+    d = Drive()
+    yield d
+    d.close()
+
+
+def delta(after, before):
+    return {k: after[k] - before.get(k, 0) for k in after}
+
+
+def test_duplicate_reordered_and_missing_samples_are_counted(controller, drive):
+    before = drive.fresh_start()
+    first = drive.seq
+    drive.run(10)                                  # first .. first+9 answered
+    last = drive.seq - 1
+    for seq in (last, last - 4, last + 3):         # duplicate, reordered, gap of 2
+        drive.publish_state(seq)
+        drive.executor.spin_once(timeout_sec=0.05)
+    drive.spin_until(lambda: drive.commands[-1].seq == last + 3, 5.0, 'the answer to the gap')
+    assert [c.seq for c in drive.commands] == list(range(first, last + 1)) + [last + 3], \
+        drive.commands[:3]
+    d = delta(drive.counters(), before)
+    assert (d['samples'], d['dropped_duplicate'], d['dropped_reordered'], d['seq_gaps']) == \
+        (11, 1, 1, 2)
+    for _ in range(3):                             # keep SEQ ahead of what was sent
+        next(SEQ)
+
+
+def test_tracks_the_setpoint_in_lockstep_and_ignores_bad_setpoints(controller, drive):
+    before = drive.fresh_start()
+    drive.set_ref(50.0)
+    # The setpoint and the first sample travel on different topics: wait until the
+    # node has taken the setpoint (its diagnostics say so) before closing the loop.
+    drive.wait_diag(lambda d: d['setpoint'] == '50', 'setpoint taken')
+    drive.run(250)                               # 0.25 s of drive time
+    drive.set_ref(float('nan'))                  # must be ignored...
+    drive.set_ref(float('inf'))                  # ...and so must this
+    drive.set_ref(1.0e6)                         # clamped to speed_limit
+    drive.set_ref(60.0)
+    drive.wait_diag(lambda d: d['setpoint'] == '60', 'the last setpoint')
+    cmds = drive.run(250)
+    assert abs(drive.plant.omega - 60.0) < 0.5, drive.plant.omega
+    assert all(math.isfinite(c.u_d) and math.isfinite(c.u_q) and c.enable == 1.0 for c in cmds)
+    diag = drive.diag
+    d = delta(drive.counters(), before)
+    assert d['samples'] == 500 and d['setpoints_rejected'] == 2 and d['setpoints_clamped'] == 1
+    assert d['seq_gaps'] == 0 and d['stale_faults'] == 0
+    assert diag['state'] == 'running' and diag['active_controller'] == 'bntsmc_ftdo'
+    assert float(diag['loop_time_total_p50_us']) > 0
+    out = controller.output()
+    assert 'rejected (not finite)' in out and 'clamped' in out
+
+
+def test_stale_state_gives_zero_command_enable_0_and_recovers(controller, drive):
+    before = drive.fresh_start(state_timeout=0.3)
+    drive.set_ref(40.0)
+    drive.wait_diag(lambda d: d['setpoint'] == '40', 'setpoint taken')
+    last = drive.run(250)[-1]
+    # The drive goes silent: within state_timeout (+ one check) a disable command.
+    n = len(drive.commands)
+    drive.spin_until(lambda: len(drive.commands) > n, 3.0, 'the stale-state command')
+    stale = drive.commands[-1]
+    assert (stale.u_d, stale.u_q, stale.enable) == (0.0, 0.0, 0.0)
+    assert stale.seq == last.seq                 # it answers no new sample
+    drive.wait_diag(lambda d: d['state'] == 'stale', 'the stale fault')
+    assert drive.set(state_timeout=1.0)[0].successful     # no second fault after this test
+    # State returns (the plant was held): the law restarts from the measured state.
+    after = drive.run(250)
+    assert all(c.enable == 1.0 for c in after)
+    kick = max(abs(after[0].u_q - last.u_q), abs(after[0].u_d - last.u_d))
+    assert kick < 10.0, kick                     # no kick (u_max is 180 V)
+    assert abs(drive.plant.omega - 40.0) < 0.5
+    diag = drive.wait_diag(lambda d: d['state'] == 'running', 'recovery')
+    assert delta(drive.counters(diag), before)['stale_faults'] == 1
+
+
+def test_parameters_set_and_rejected_with_reasons(controller, drive):
+    before = drive.fresh_start()
+
+    def rejected(**kv):
+        (res,) = drive.set(**kv)
+        assert not res.successful, kv
+        return res.reason
+
+    # Caught by the descriptors (rclpy), before the node's own check:
+    assert 'bntsmc.p1' in rejected(bntsmc__p1=8) and 'step' in rejected(bntsmc__p1=8)
+    assert 'bntsmc.k2' in rejected(bntsmc__k2=-5.0)
+    reason = rejected(control_period=2e-3)
+    assert 'read-only' in reason and 'control_period' in reason
+    # Caught by building the new law off-line (the node's callback):
+    reason = rejected(bntsmc__p1=11)                    # 11/5 > 2
+    assert 'bntsmc.p1' in reason and 'p/q' in reason
+    assert 'ftdo.lambda1' in rejected(ftdo__lambda1=0.0)
+    reason = rejected(limits__V_dc=150.0)               # back-EMF at speed_limit > V_dc/sqrt(3)
+    assert 'speed_limit' in reason and 'V_dc' in reason
+    assert 'controller' in rejected(controller='nope')
+    assert drive.get('bntsmc.p1') == 7 and drive.get('bntsmc.k2') == 1200.0
+    # Accepted: a gain, a consistent pair atomically (11/7 in (1, 2)), a controller switch.
+    assert drive.set(bntsmc__k2=1500.0)[0].successful
+    res = drive.call(drive.params.set_parameters_atomically(
+        [Parameter('bntsmc.p1', value=11), Parameter('bntsmc.q1', value=7)]))
+    assert res.result.successful, res.result.reason
+    assert drive.get('bntsmc.k2') == 1500.0 and drive.get('bntsmc.p1') == 11
+    assert drive.set(controller='pi')[0].successful
+    diag = drive.wait_diag(lambda d: d['pending_change'] == 'True', 'the queued change')
+    assert diag['active_controller'] == 'bntsmc_ftdo'  # applied at the next sample...
+    drive.run(2)
+    diag = drive.wait_diag(lambda d: d['pending_change'] == 'False', 'the change applied')
+    assert diag['active_controller'] == 'pi'           # ...which has come
+    d = delta(drive.counters(), before)
+    assert d['param_changes_rejected'] == 4      # the descriptor rejections never reach the node
+    assert d['param_changes_applied'] == 3
+    drive.set(**DEFAULTS)
+
+
+def test_rejected_change_leaves_the_running_law_untouched(ros):
+    """In-process node (own context and domain, not spun): the callback path itself."""
+    from pmsm_control.nodes.speed_controller import SpeedController
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(os.environ['ROS_DOMAIN_ID']) % 100 + 1)
+    node = SpeedController(context=ctx)
+    try:
+        state = DriveState(0, 0.0, 10.0, 0.0, 0.1, 1.0, 311.0, ENABLED_WORD)
+        for seq in range(5):
+            node._on_state(pack_state(state._replace(seq=seq)))
+        law, ctrl = node.law, node.law.controller
+        x = ctrl.x.copy()
+        for bad in (Parameter('bntsmc.p1', value=11), Parameter('limits.V_dc', value=150.0),
+                    Parameter('controller', value='lqr')):
+            assert not node.set_parameters([bad])[0].successful
+            assert node.law is law and law.controller is ctrl and not law.pending
+            assert (ctrl.x == x).all()
+        assert node.get_parameter('bntsmc.p1').value == 7
+        assert node.set_parameters([Parameter('bntsmc.c1', value=400.0)])[0].successful
+        assert law.pending and law.controller is ctrl        # not before the next sample
+        node._on_state(pack_state(state._replace(seq=5)))
+        assert law.controller is not ctrl and law.controller.gains['bntsmc'].c1 == 400.0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
