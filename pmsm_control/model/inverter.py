@@ -137,12 +137,30 @@ def coast_step(x, q, T_L, h):
     x[3] = th
 
 
+@njit
+def run_pieces(x, p, q, gates_on, u_d, u_q, T_L, h, j0, j1, i_trip):
+    """PWM pieces j0..j1-1 of ``h`` s on one held command: (next piece, tripped, u applied).
+
+    Gates on: ``pmsm_step`` per piece and the trip check after each; it stops after
+    the piece that exceeds ``i_trip``. Gates off: ``coast_step`` per piece.
+    """
+    ud, uq = 0.0, 0.0
+    for j in range(j0, j1):
+        if gates_on:
+            ud, uq = pmsm_step(x, p, u_d, u_q, T_L, h)
+            if math.sqrt(x[0] * x[0] + x[1] * x[1]) > i_trip:
+                return j + 1, True, ud, uq
+        else:
+            coast_step(x, q, T_L, h)
+    return j1, False, ud, uq
+
+
 class Inverter:
     """The simulated inverter (module docstring): commands in, samples out.
 
     ``motor`` is the *true* plant (possibly scaled, e.g. ``Phi`` x 1.3); the
-    controller keeps its nominal model. ``load_torque`` [N m] is read at every PWM
-    piece, so a change takes effect from the next piece.
+    controller keeps its nominal model. ``load_torque`` [N m] is read at the start
+    of each period and at each command that takes effect within it.
     """
 
     def __init__(self, motor: MotorParams, limits: DriveLimits, settings: InverterSettings):
@@ -204,20 +222,20 @@ class Inverter:
         s = self.settings
         n = s.pieces
         self._pending.sort(key=lambda c: c[0])
-        h = s.pwm_period
-        for j in range(n):
+        j = 0
+        while j < n:
             while self._pending and self._pending[0][0] <= j:
                 _, u_d, u_q, enable = self._pending.pop(0)
                 self._take(u_d, u_q, enable)
+            # one compiled call up to the next command (or the trip, or the period end)
+            stop = min(self._pending[0][0], n) if self._pending else n
             self.load_applied = self.load_torque
-            if self.state == ENABLED:
-                self.u_applied = pmsm_step(self.x, self.p, self.u[0], self.u[1],
-                                           self.load_torque, h)
-                if math.hypot(self.x[I_D], self.x[I_Q]) > s.i_trip:
-                    self._trip(OVERCURRENT)
-            else:
-                self.u_applied = (0.0, 0.0)
-                coast_step(self.x, self.q, self.load_torque, h)
+            j, tripped, u_d, u_q = run_pieces(self.x, self.p, self.q, self.state == ENABLED,
+                                              self.u[0], self.u[1], self.load_torque,
+                                              s.pwm_period, j, stop, s.i_trip)
+            self.u_applied = (u_d, u_q)
+            if tripped:
+                self._trip(OVERCURRENT)
         # commands that landed after the last PWM update of this period: next period
         self._pending = [(j - n, u_d, u_q, e) for j, u_d, u_q, e in self._pending]
         self.k += 1
