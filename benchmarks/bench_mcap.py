@@ -15,7 +15,7 @@
    same compression, same chunk size) as the baseline.
 3. analyze on a ``--log-minutes`` 1 kHz log of the default topic set: wall time of
    logs/analyze.analyze_log (read, decode, trace, metrics) vs the baseline of merely
-   iterating the messages with the mcap package's reader.
+   iterating the messages with rosbags' AnyReader (no deserialization).
 Figures vary with the machine's load: compare the ratios, not the absolute times.
 """
 from __future__ import annotations
@@ -40,7 +40,6 @@ from pmsm_control.logs.writer import BagWriter, TopicInfo, qos_entry  # noqa: E4
 
 F64 = 'std_msgs/msg/Float64'
 ARR = 'std_msgs/msg/Float64MultiArray'
-BASELINE_MESSAGES = 200_000
 DEFAULT = [('/speed', F64), ('/d1_hat', F64), ('/iq', F64), ('/speed_ref', F64),
            ('/id', F64), ('/drive/state', ARR), ('/drive/command', ARR),
            ('/load_torque', F64)]
@@ -166,24 +165,23 @@ def bench_analyze(minutes: float, tmp: Path) -> None:
     t = time.perf_counter()
     result = analyze_log(str(tmp / 'long'))
     ours = time.perf_counter() - t
-    # Baseline: the mcap package's reader iterating (no decoding) the first
-    # BASELINE_MESSAGES messages, scaled to the whole log (a full pass takes minutes).
-    from mcap.reader import make_reader
+    # Baseline: rosbags' AnyReader iterating every message (no deserialization), the
+    # fastest independent Python reader here (the mcap package's readers took 27-49
+    # us per message on a 1-minute log and far more on this one).
+    from rosbags.highlevel import AnyReader
     total = sum(result['counts'].values())
     t = time.perf_counter()
     count = 0
-    with open(sorted((tmp / 'long').glob('*.mcap'))[0], 'rb') as fh:
-        for _ in make_reader(fh).iter_messages(log_time_order=False):
+    with AnyReader([tmp / 'long']) as reader:
+        for _ in reader.messages():
             count += 1
-            if count >= BASELINE_MESSAGES:
-                break
-    base = (time.perf_counter() - t) * total / count
+    base = time.perf_counter() - t
     print(f'3. analyze on a {minutes:g}-minute 1 kHz log: {total:,} messages, '
           f'{size / 1e6:.1f} MB (written in {gen:.1f} s)')
     print(f'   analyze_log (read+decode+metrics) {ours:7.2f} s '
           f'({total / ours:,.0f} messages/s)')
-    print(f'   mcap reader, iterate only         {base:7.2f} s (baseline: {count:,} messages '
-          f'timed, scaled to {total:,})  ratio {ours / base:.2f}')
+    print(f'   rosbags AnyReader, iterate only   {base:7.2f} s (baseline, {count:,} messages)'
+          f'  ratio {ours / base:.2f}')
 
 
 def main() -> int:

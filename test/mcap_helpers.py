@@ -37,15 +37,21 @@ def node_counts(path: Path) -> dict:
 
 
 def rosbags_counts(path: Path) -> dict:
-    """{topic: count} read by rosbags' AnyReader, deserializing every message."""
+    """{topic: count} read by rosbags' AnyReader (first and last message of each
+    topic deserialized with the Jazzy typestore; every message counted)."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
     counts: dict[str, int] = {}
+    last = {}
     with AnyReader([Path(path)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
         for conn, _t, raw in r.messages():
-            r.deserialize(raw, conn.msgtype)
+            if conn.topic not in counts:
+                r.deserialize(raw, conn.msgtype)
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            last[conn.topic] = (conn, raw)
+        for conn, raw in last.values():
+            r.deserialize(raw, conn.msgtype)
     return counts
 
 

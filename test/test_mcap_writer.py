@@ -116,7 +116,8 @@ def test_split_by_duration_and_size(tmp_path):
     _bag(tmp_path / 'dur', n=2500, max_file_duration=1.0)
     files = sorted((tmp_path / 'dur').glob('*.mcap'))
     assert [f.name for f in files] == ['dur_0.mcap', 'dur_1.mcap', 'dur_2.mcap']
-    assert [node_counts(f)['channels']['/speed']['count'] for f in files] == [1000, 1000, 500]
+    assert node_counts(files[1])['channels']['/speed']['count'] == 1000
+    assert [read_log(f).counts['/speed'] for f in files] == [1000, 1000, 500]
     assert rosbags_counts(tmp_path / 'dur') == {'/speed': 2500}
     assert read_log(tmp_path / 'dur').series['/speed'].values[-1] == 2499
 

@@ -74,10 +74,12 @@ def trace_from_log(log: Log) -> dict[str, np.ndarray]:
     if ref is None:
         raise ConfigError(log.path, 'no /speed_ref messages (std_msgs/Float64) in the log; '
                           f'topics: {sorted(log.counts) or "none"}')
-    base = speed[0][speed[0] >= ref[0][0]]
+    # From the first setpoint on; of samples with the same log time keep the last
+    # (the metrics need strictly increasing time).
+    keep = (speed[0] >= ref[0][0]) & np.r_[np.diff(speed[0]) > 0, True]
+    base = speed[0][keep]
     if len(base) < 2:
         raise ConfigError(log.path, 'fewer than 2 speed samples after the first /speed_ref')
-    keep = speed[0] >= ref[0][0]
     cols = {'t': (base - ref[0][0]) * 1e-9,
             'speed_ref': _zoh(*ref, base),
             'speed': speed[1][keep].astype(float)}
@@ -101,8 +103,11 @@ def analyze_log(path: str) -> dict:
 
     log = read_log(path, topics=NEEDED)
     trace = trace_from_log(log)
-    metrics = compute_metrics(trace['t'], trace['speed_ref'], trace['speed'],
-                              trace['load_torque'])
+    try:
+        metrics = compute_metrics(trace['t'], trace['speed_ref'], trace['speed'],
+                                  trace['load_torque'])
+    except ValueError as exc:
+        raise ConfigError(str(path), f'cannot compute the metrics ({exc})') from None
     return {'path': str(path), 'trace': trace, 'metrics': metrics, 'counts': log.counts,
             'duration_s': float(trace['t'][-1]), 'warnings': log.warnings,
             'files': log.files}

@@ -68,7 +68,7 @@ def _make_node():
                 ('topics', DEFAULT_TOPICS), ('output', f'pmsm_{stamp}'),
                 ('max_bag_size', 0), ('max_bag_duration', 0.0),
                 ('chunk_size', 768 * 1024), ('chunk_interval', 0.25),
-                ('compression', 'zstd'), ('qos_depth', 1000), ('discovery_period', 0.1))}
+                ('compression', 'zstd'), ('qos_depth', 5000), ('discovery_period', 0.1))}
             topics = p['topics']
             if isinstance(topics, str):
                 topics = topics.split(',')
@@ -194,7 +194,10 @@ def _make_node():
             """Stop receiving, write what is queued, finish the file."""
             for sub in self.subs.values():
                 if sub is not None:
-                    self.destroy_subscription(sub)
+                    try:
+                        self.destroy_subscription(sub)
+                    except Exception:  # noqa: BLE001 - context already shut down
+                        pass
             self.write_pending()
             if self.error is not None:
                 self.get_logger().error(self.error)
@@ -239,9 +242,14 @@ def main(argv: list[str] | None = None) -> int:
     # handlers above run within 0.1 s (EventsExecutor is the faster of rclpy's
     # executors; it does not run timers when spun from a second thread).
     try:
+        next_write = 0.0
         while not stop.is_set() and node.error is None and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
-            node.write_pending()
+            # Write in batches (every 20 ms or 512 messages): spin_once returns after
+            # each event, and a call per message would cost more than the write.
+            if len(node.queue) >= 512 or time.monotonic() >= next_write:
+                node.write_pending()
+                next_write = time.monotonic() + 0.02
         # Take what DDS has already delivered before unsubscribing: spin on until no
         # message arrived for 0.1 s (at most DRAIN_S).
         deadline, last = time.monotonic() + DRAIN_S, -1

@@ -50,16 +50,35 @@ def parse_args(argv):
 
 
 def scan(path: str, topics: set):
-    """Channels of the log (topic -> (type, qos yaml)) and its first log time."""
-    from pmsm_control.logs.reader import iter_raw
+    """Channels of the log (topic -> (type, qos yaml)), its first log time, its count.
 
-    channels, first, count, notes = {}, None, 0, []
-    for ch, log_time, *_ in iter_raw(path, notes):
-        if topics and ch.topic not in topics:
-            continue
-        channels.setdefault(ch.topic, (ch.type, ch.metadata.get('offered_qos_profiles', '')))
-        first = log_time if first is None else min(first, log_time)
-        count += 1
+    Indexed chunks are summarised from their message indexes (no per-message work),
+    so the pre-pass over a long log takes a fraction of the replay itself.
+    """
+    from pmsm_control.logs.reader import McapFile, log_files
+
+    files, notes = log_files(path)
+    channels, first, count = {}, None, 0
+    for f in files:
+        mf = McapFile(f)
+        try:
+            for item in mf.items(indexed=True):
+                if len(item) == 2:
+                    pairs = [(mf.channels[c], idx[:, 0]) for c, idx in item[1].items()]
+                else:
+                    pairs = [(mf.channels[item[0]], [item[1]])] if item[0] in mf.channels \
+                        else []
+                for ch, times in pairs:
+                    if (topics and ch.topic not in topics) or not len(times):
+                        continue
+                    channels.setdefault(ch.topic, (ch.type,
+                                                   ch.metadata.get('offered_qos_profiles', '')))
+                    t = int(min(times))
+                    first = t if first is None else min(first, t)
+                    count += len(times)
+        finally:
+            notes.extend(mf.warnings)
+            mf.close()
     if not channels:
         what = f'none of the topics {sorted(topics)}' if topics else 'no messages'
         raise ConfigError(path, f'{what} in the log')
