@@ -28,7 +28,14 @@ build: $(BUILT)
 $(BUILT): $(STAMP) $(SOURCES)
 	tools/colcon-build
 
-test: build
+JS_STAMP := test/js/node_modules/.package-lock.json
+
+# The @mcap/core reader used as an independent check of our MCAP files.
+$(JS_STAMP): test/js/package-lock.json
+	@if command -v npm >/dev/null; then npm ci --no-audit --no-fund --prefix test/js; \
+	else echo "npm not found: the @mcap/core cross-check will be skipped"; fi
+
+test: build $(JS_STAMP)
 	tools/run-local $(VENV)/bin/python -m pytest test $(PYTEST_ARGS)
 
 demo: build
