@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from conftest import executable
 from pmsm_control.experiments.metrics import METRIC_KEYS
@@ -139,16 +138,24 @@ def test_startup_timeout_is_one_line_exit_2(ros_env, tmp_path):
     assert len(lines) == 1 and 'did not come up within 0.5 s' in lines[0], r.stderr[-2000:]
 
 
-@pytest.mark.parametrize('args, text', [
+BAD = [
     (['--scenario', 'nope'], "unknown scenario 'nope'"),
     (['--scenarios', '/nonexistent.yaml'], '/nonexistent.yaml: no such file'),
     (['--controller', 'lqr'], 'controller'),
     (['--mode', 'fast'], '--mode'),
     (['--stall-timeout', '0'], '--stall-timeout'),
-])
-def test_bad_arguments_are_one_line_exit_2(ros_env, tmp_path, args, text):
-    r = run_closed_loop(ros_env, '--out', str(tmp_path / 'run'), *args, timeout=120)
-    assert r.returncode == 2
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith('error:') and text in lines[0], r.stderr
-    assert not (tmp_path / 'run').exists()             # nothing started, nothing written
+]
+
+
+def test_bad_arguments_are_one_line_exit_2(ros_env, tmp_path):
+    """Every bad-input path, in parallel: one line, exit 2, nothing started or written."""
+    procs = [(subprocess.Popen([str(executable('closed_loop')), '--out', str(tmp_path / f'r{i}'),
+                                *args], env=ros_env, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True), text, tmp_path / f'r{i}')
+             for i, (args, text) in enumerate(BAD)]
+    for proc, text, out in procs:
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 2, (text, err)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert len(lines) == 1 and lines[0].startswith('error:') and text in lines[0], err
+        assert not out.exists()
