@@ -106,7 +106,7 @@ def _make_node():
                 raise ConfigError('output', f"cannot create {p['output']} "
                                   f'({exc.strerror})') from None
             self.queue: collections.deque = collections.deque()
-            self.received = 0   # written (writer thread)
+            self.received = 0   # messages written
             self.error: str | None = None
             self.subs = {}
             self._reliable = {True: ReliabilityPolicy.RELIABLE,
@@ -149,7 +149,7 @@ def _make_node():
                                for i in infos)
                 durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
                               for i in infos)
-                self.queue.append(info)   # declared on the writer thread before any message
+                self.queue.append(info)   # declared (in write_pending) before its messages
                 append, clock = self.queue.append, time.time_ns
 
                 # One-argument callback: rclpy's EventsExecutor cannot pass message info
