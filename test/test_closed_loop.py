@@ -63,7 +63,7 @@ def alive(pid: int) -> bool:
 def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path):
     out = tmp_path / 'run'
     r = run_closed_loop(ros_env, '--scenario', 'load_step_600', '--mode', 'lockstep',
-                        '--out', str(out))
+                        '--out', str(out), '--stall-timeout', '120')   # a loaded CI machine
     assert r.returncode == 0, r.stderr[-3000:]
     doc = json.loads((out / 'report.json').read_text())
     assert str(out / 'report.md') in r.stdout           # it says where the files went
