@@ -2,7 +2,7 @@
 """MCAP recording figures, each beside a baseline measured in the same run.
 
     tools/run-local .venv/bin/python benchmarks/bench_mcap.py [--duration 60]
-        [--log-minutes 10] [--skip-ros]
+        [--log-minutes 10] [--parts drops,throughput,analyze]
 
 1. Drops: the installed ``mcap_recorder`` (own process, default topic set) against
    test/mcap_publisher.py (own process) publishing the 9 default topics at 1 kHz for
@@ -83,6 +83,7 @@ def bench_drops(duration: float, tmp: Path) -> None:
               f'dropped {n - recorded.get(topic, 0)}')
     print(f'   total            published {total_pub:7d}  recorded {total_rec:7d}  '
           f'dropped {total_pub - total_rec}')
+    print(f'   {pub.stderr.strip().splitlines()[-1]}')
     per_msg = cpu / max(total_rec, 1)
     print(f'   recorder CPU {cpu:.2f} s = {per_msg * 1e6:.1f} us/message '
           f'(one core would carry {1 / per_msg:,.0f} messages/s; this load is '
@@ -188,14 +189,18 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--duration', type=float, default=60.0, help='drop test length [s]')
     ap.add_argument('--log-minutes', type=float, default=10.0, help='analyze log length')
-    ap.add_argument('--skip-ros', action='store_true', help='skip the drop test')
+    ap.add_argument('--parts', default='drops,throughput,analyze',
+                    help='comma-separated subset of drops,throughput,analyze')
     args = ap.parse_args()
+    parts = set(args.parts.split(','))
     tmp = Path(tempfile.mkdtemp(prefix='bench_mcap_'))
     try:
-        if not args.skip_ros:
+        if 'drops' in parts:
             bench_drops(args.duration, tmp)
-        bench_throughput(tmp)
-        bench_analyze(args.log_minutes, tmp)
+        if 'throughput' in parts:
+            bench_throughput(tmp)
+        if 'analyze' in parts:
+            bench_analyze(args.log_minutes, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0

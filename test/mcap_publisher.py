@@ -66,10 +66,14 @@ def main() -> int:
     dt, t0 = 1.0 / args.rate, time.monotonic() + 0.05
     msg = Float64()
     every = max(1, int(round(args.rate)))
+    late_max, late_10ms = 0.0, 0
     for k in range(args.count):
         delay = t0 + k * dt - time.monotonic()
         if delay > 0:
             time.sleep(delay)
+        elif -delay > 0.01:       # behind schedule: this tick goes out in a catch-up burst
+            late_10ms += 1
+        late_max = max(late_max, -delay)
         msg.data = float(k)
         for topic in FLOAT_TOPICS:
             if topic in pubs:
@@ -91,6 +95,8 @@ def main() -> int:
             counts['/diagnostics'] += 1
     for p in pubs.values():
         p.wait_for_all_acked(Duration(seconds=10))
+    print(f'publisher: max lateness {late_max * 1e3:.1f} ms, {late_10ms} ticks more than '
+          '10 ms late (published in catch-up bursts)', file=sys.stderr)
     print(json.dumps(counts), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
