@@ -6,6 +6,7 @@ bus) and the controller side (an rclpy node: /drive/state in, /drive/command out
 """
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -252,18 +253,36 @@ def test_bus_server_stopped_and_restarted_is_reported_and_recovered(
     assert bridge.popen.poll() is None
 
 
+@pytest.mark.parametrize('controller_process', ['speed_controller', 'echo_controller'])
 def test_killed_controller_process_gets_the_drive_disabled(
-        spawn, server, inverter, controller, ros_env, tmp_path):
-    """kill -9 of the process that sends /drive/command: the watchdog disables."""
+        spawn, server, inverter, controller, ros_env, controller_process):
+    """kill -9 of the process that sends /drive/command: the watchdog disables.
+
+    speed_controller is the package's node (H4); echo_controller.py a minimal
+    responder, so that the bridge's part is tested whatever the law does.
+    """
     bridge = start_bridge(spawn, server, '-p', 'command_timeout:=0.02')
     wait_bridge_up(bridge, controller, inverter)
-    script = Path(__file__).with_name('echo_controller.py')
-    responder = subprocess.Popen([sys.executable, str(script)], env=ros_env, stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.STDOUT, start_new_session=True)
+    if controller_process == 'speed_controller':
+        # Interpreted kernels: a cold numba cache (any source edit) would otherwise
+        # compile for a minute on a busy machine before the first command.
+        env = dict(ros_env, PMSM_NO_JIT='1')
+        responder = spawn('speed_controller', '--ros-args', '-p', 'state_timeout:=1.0',
+                          env=env).popen
+    else:
+        script = Path(__file__).with_name('echo_controller.py')
+        responder = subprocess.Popen([sys.executable, str(script)], env=ros_env,
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
     try:
-        wait_for(lambda: len(enabled_commands(inverter)) > 20, 60,
-                 what='commands from the controller process')
-        responder.kill()
+        try:
+            wait_for(lambda: len(enabled_commands(inverter)) > 20, 60,
+                     what='commands from the controller process')
+        except BaseException:
+            print([d for d in controller.diags if not d.name.startswith('drive_bridge')][-1:])
+            print(controller.diags[-1:])
+            raise
+        os.killpg(responder.pid, signal.SIGKILL)           # kill -9
         responder.wait(10)
         t_kill = time.monotonic()
         wait_for(lambda: any(not c.enable for c in inverter.commands_since(t_kill)),
@@ -274,7 +293,7 @@ def test_killed_controller_process_gets_the_drive_disabled(
         wait_for(lambda: controller.diag('command timeout'), DEADLINE, what='diagnostics')
     finally:
         if responder.poll() is None:
-            responder.kill()
+            os.killpg(responder.pid, signal.SIGKILL)
 
 
 def test_deactivate_disables_and_activate_forwards_again(spawn, server, inverter, controller):
