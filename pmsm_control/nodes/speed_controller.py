@@ -12,6 +12,7 @@ core's ReferenceShaper; parameters are generated from the dataclasses
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import time
@@ -147,11 +148,19 @@ class SpeedController(Node):
         """Compile (or load from numba's cache) every kernel now, not in the loop.
 
         A live switch to another controller must not stall one sample by a JIT
-        compile; each law is stepped once on a throw-away instance.
+        compile; each law is stepped once on a throw-away instance. A law that the
+        current parameters cannot build (e.g. the PI cascade's speed_period is no
+        multiple of control_period) is only reported: a switch to it is rejected.
         """
         meas = Measurement(0.0, 0.0, 0.0)
         for name in CONTROLLERS:
-            self.config.make_controller(name).step(meas, Reference(0.0))
+            try:
+                self.config.make_controller(name).step(meas, Reference(0.0))
+            except (ConfigError, ValueError) as exc:
+                if name == self.config.loop.controller:
+                    raise
+                self.get_logger().warning(f'controller {name} unavailable with these '
+                                          f'parameters ({exc}); a switch to it is rejected')
         self.config.make_shaper().step(0.0)
 
     def _check_period(self) -> float:
@@ -343,6 +352,8 @@ def _fmt(v) -> str:
 def _executor():
     """EventsExecutor where it works (about 3x less latency, ENVIRONMENT.md)."""
     try:
+        if os.environ.get('PMSM_EXECUTOR') == 'single':
+            return SingleThreadedExecutor()
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
     except Exception:  # noqa: BLE001 - any failure: fall back to the standard one
