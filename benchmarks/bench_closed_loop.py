@@ -127,11 +127,15 @@ def main() -> int:
                    help='simulated s of the lockstep run (default 5)')
     p.add_argument('--skip-realtime', action='store_true')
     p.add_argument('--skip-lockstep', action='store_true')
+    p.add_argument('--keep', type=Path, help='keep the runs (reports, logs) in this new directory')
     args = p.parse_args()
     proto = DriveProtocol()
     print(f'load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs')
     with tempfile.TemporaryDirectory(prefix='bench_closed_loop-') as d:
         tmp = Path(d)
+        if args.keep:
+            args.keep.mkdir(parents=True)
+            tmp = args.keep
         base = baseline(tmp)
         print(f"baseline  python-can-remote frame round trip (2 processes): p50 "
               f"{base['rtt_p50_ms']:.3f} ms, p99 {base['rtt_p99_ms']:.3f} ms, "
@@ -158,8 +162,11 @@ def main() -> int:
             s = ls['motor_sim']
             print(f"lockstep  {s['periods']} periods in {s['wall_s']:.2f} s: "
                   f"{s['periods_per_s']:.0f} periods/s through the full path (target >= 2000) = "
-                  f"{s['periods_per_s'] / base['round_trips_per_s']:.2f} x the bare round-trip rate; "
-                  f"speed vs offline RMS {ls['comparison']['speed_rms']:.2g} rad/s")
+                  f"{s['periods_per_s'] / base['round_trips_per_s']:.2f} x the bare round-trip rate")
+            print(f"lockstep  feedback -> command latency p50 {1e3 * s['latency_p50_s']:.3f} ms, "
+                  f"p99 {1e3 * s['latency_p99_s']:.3f} ms; resends {s['resends']}, periods "
+                  f"without an answer {s['unanswered']}; speed vs offline RMS "
+                  f"{ls['comparison']['speed_rms']:.2g} rad/s")
     print(f'load average after: {os.getloadavg()[0]:.2f}')
     return 0
 
