@@ -50,3 +50,11 @@ def test_loop_qos_is_reliable_keep_last_one_volatile():
     assert (q.reliability, q.history, q.depth, q.durability) == (
         ReliabilityPolicy.RELIABLE, HistoryPolicy.KEEP_LAST, 1, DurabilityPolicy.VOLATILE)
     assert ros_msgs.SETPOINT_QOS.depth == 10 and ros_msgs.OPERATOR_QOS.depth == 100
+
+
+def test_reused_message_is_refilled_and_checked():
+    msg = pack_command(DriveCommand(1, 0, 0, 0, 1))
+    again = pack_command(DriveCommand(2, 0.5, 1.0, -1.0, 0), msg)
+    assert again is msg and unpack_command(msg) == DriveCommand(2, 0.5, 1.0, -1.0, 0)
+    with pytest.raises(LayoutError, match='reuse'):
+        pack_state(DriveState(*[0.0] * 8), msg)

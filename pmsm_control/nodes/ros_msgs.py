@@ -70,11 +70,14 @@ class DriveCommand(NamedTuple):
 assert DriveState._fields == STATE_FIELDS and DriveCommand._fields == COMMAND_FIELDS
 
 
-def _pack(label: str, values) -> Float64MultiArray:
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=label, size=len(values), stride=len(values))]
-    msg.data = [float(v) for v in values]
-    return msg
+def _pack(label: str, values, out: Float64MultiArray | None) -> Float64MultiArray:
+    if out is None:
+        out = Float64MultiArray()
+        out.layout.dim = [MultiArrayDimension(label=label, size=len(values), stride=len(values))]
+    elif not out.layout.dim or out.layout.dim[0].label != label:
+        raise LayoutError(f'message to reuse has layout {out.layout.dim!r}, expected {label!r}')
+    out.data = [float(v) for v in values]
+    return out
 
 
 def _unpack(msg: Float64MultiArray, label: str, n: int, what: str) -> list[float]:
@@ -87,11 +90,15 @@ def _unpack(msg: Float64MultiArray, label: str, n: int, what: str) -> list[float
     return msg.data.tolist()
 
 
-def pack_state(state: DriveState | tuple) -> Float64MultiArray:
-    """/drive/state message from a DriveState (or a tuple in STATE_FIELDS order)."""
+def pack_state(state: DriveState | tuple, out: Float64MultiArray | None = None) -> Float64MultiArray:
+    """/drive/state message from a DriveState (or a tuple in STATE_FIELDS order).
+
+    ``out``: a message made by an earlier pack_state to refill (saves building the
+    layout on every sample; publish() serialises at once, so reuse is safe).
+    """
     if len(state) != len(STATE_FIELDS):
         raise LayoutError(f'state: {len(state)} values, expected {len(STATE_FIELDS)}')
-    return _pack(STATE_LABEL, state)
+    return _pack(STATE_LABEL, state, out)
 
 
 def unpack_state(msg: Float64MultiArray) -> DriveState:
@@ -99,11 +106,15 @@ def unpack_state(msg: Float64MultiArray) -> DriveState:
     return DriveState(*_unpack(msg, STATE_LABEL, len(STATE_FIELDS), 'state'))
 
 
-def pack_command(command: DriveCommand | tuple) -> Float64MultiArray:
-    """/drive/command message from a DriveCommand (or a tuple in COMMAND_FIELDS order)."""
+def pack_command(command: DriveCommand | tuple,
+                 out: Float64MultiArray | None = None) -> Float64MultiArray:
+    """/drive/command message from a DriveCommand (or a tuple in COMMAND_FIELDS order).
+
+    ``out``: as for pack_state.
+    """
     if len(command) != len(COMMAND_FIELDS):
         raise LayoutError(f'command: {len(command)} values, expected {len(COMMAND_FIELDS)}')
-    return _pack(COMMAND_LABEL, command)
+    return _pack(COMMAND_LABEL, command, out)
 
 
 def unpack_command(msg: Float64MultiArray) -> DriveCommand:

@@ -134,6 +134,8 @@ class SpeedController(Node):
                        for name in ('/speed', '/iq', '/id', '/d1_hat')}
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self._op_msg = {name: Float64() for name in self.op_pub}
+        self._cmd_msg = pack_command(DriveCommand(0.0, 0.0, 0.0, 0.0, 0.0))  # refilled per sample
+        self._clock = self.get_clock()
         self.create_subscription(Float64MultiArray, STATE_TOPIC, self._on_state, LOOP_QOS)
         self.create_subscription(Float64, '/speed_ref', self._on_speed_ref, SETPOINT_QOS)
         self._stale_timer = self.create_timer(self._check_period(), self._check_stale)
@@ -220,7 +222,8 @@ class SpeedController(Node):
         t1 = time.perf_counter_ns()
         u = self.law.step(meas, self._r)
         t2 = time.perf_counter_ns()
-        self.cmd_pub.publish(pack_command(DriveCommand(seq, self._now(), u.u_d, u.u_q, 1.0)))
+        self.cmd_pub.publish(pack_command(DriveCommand(seq, self._now(), u.u_d, u.u_q, 1.0),
+                                          self._cmd_msg))
         t3 = time.perf_counter_ns()
         self.loop_time.add(t3 - t0)
         self.step_time.add(t2 - t1)
@@ -232,7 +235,14 @@ class SpeedController(Node):
             self.op_pub[name].publish(m)
 
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        """Node time [s]: ROS time; the system clock unless use_sim_time is on.
+
+        Clock.now() builds a Time object (~6 us); without sim time the ROS clock
+        *is* the system clock, so read that directly on the loop path.
+        """
+        if self._clock.ros_time_is_active:
+            return self._clock.now().nanoseconds * 1e-9
+        return time.time_ns() * 1e-9
 
     # -- setpoints ------------------------------------------------------------
     def _on_speed_ref(self, msg: Float64) -> None:
