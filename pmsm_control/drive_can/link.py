@@ -21,6 +21,7 @@ Everything that happens is counted (``counters``) and summarized for
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -167,6 +168,8 @@ class DriveLink:
     def command(self, seq: float, u_d: float, u_q: float, enable: bool) -> str | None:
         """Forward one /drive/command; returns None if sent, else why it was dropped."""
         reason = self._check_command(seq)
+        if reason is None and not (math.isfinite(u_d) and math.isfinite(u_q)):
+            reason = f'voltage not finite (u_d={u_d!r}, u_q={u_q!r})'
         if reason is None:
             lo, hi = self.proto.signal_range('DriveCommand', 'u_d')
             if not (lo <= u_d <= hi and lo <= u_q <= hi):
@@ -200,7 +203,7 @@ class DriveLink:
             return 'bridge not active'
         if self.feedback_timed_out:
             return 'no feedback from the drive'
-        if not float(seq).is_integer():
+        if not math.isfinite(seq) or not float(seq).is_integer():
             return f'seq {seq!r} is not an integer'
         seq = int(seq)
         if seq <= self._last_seq_sent:

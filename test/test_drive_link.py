@@ -1,0 +1,146 @@
+"""drive_can.link.DriveLink without ROS, on python-can's in-process virtual bus.
+
+The process tests (test_drive_bridge.py) cover the bridge end to end on a remote
+bus; these cover what a remote bus cannot produce (error frames, bus-off, a second
+controller on the bus, inverter faults) and the command checks, quickly.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import time
+
+import can
+import pytest
+
+from conftest import wait_for
+from pmsm_control.drive_can import bus as canbus
+from pmsm_control.drive_can.link import ERROR, OK, WARN, DriveLink, LinkConfig
+from pmsm_control.drive_can.protocol import ENABLED, FAULT, DriveProtocol
+
+proto = DriveProtocol()
+_channels = itertools.count()
+
+
+@pytest.fixture
+def setup():
+    channel = f'h5-link-{next(_channels)}'
+    samples = []
+    link = DriveLink(LinkConfig(interface='virtual', channel=channel, command_timeout=0.05,
+                                feedback_timeout=0.5, reconnect_backoff_min=0.01),
+                     proto, lambda *a: samples.append(a))
+    inverter = canbus.open_bus('virtual', channel)
+    link.start()
+    yield link, inverter, samples
+    link.stop()
+    canbus.close_bus(inverter)
+
+
+def send(bus, frame):
+    bus.send(canbus.to_message(frame))
+
+
+def feed(bus, k, status=True):
+    if status:
+        send(bus, proto.encode_status(k % 256, ENABLED, 0, 300.0))
+    for f in proto.encode_sample(k % 256, 1.0 + k, 0.5, 0.0, 0.1):
+        send(bus, f)
+
+
+def commands(bus, timeout=0.5):
+    out = []
+    while (msg := bus.recv(timeout)) is not None:
+        if msg.arbitration_id == proto.command_id:
+            out.append(proto.decode(msg.arbitration_id, msg.data))
+        timeout = 0.05
+    return out
+
+
+def test_samples_commands_and_their_checks(setup):
+    link, inv, samples = setup
+    feed(inv, 0)
+    wait_for(lambda: samples, 5, what='first sample')
+    seq, sample, status, _ = samples[0]
+    assert (seq, sample.omega, status.u_dc) == (0, 1.0, 300.0)
+    assert link.command(0, 1.0, 2.0, True) == 'bridge not active'
+    link.set_forwarding(True)
+    assert link.command(0, 1.0, 2.0, True) is None
+    assert link.command(0, 1.0, 2.0, True).startswith('seq 0 already answered')
+    assert link.command(5, 1.0, 2.0, True).startswith('seq 5 answers no published sample')
+    assert link.command(0.5, 1.0, 2.0, True).startswith('seq 0.5 is not an integer')
+    feed(inv, 1)
+    wait_for(lambda: len(samples) == 2, 5, what='second sample')
+    assert 'not finite' in link.command(1, math.nan, 0.0, True)
+    assert link.command(1, 400.0, 0.0, True) is None          # clamped, counted
+    assert link.counters['commands_saturated'] == 1
+    got = [c for c in commands(inv) if c.enable]
+    assert [(c.answers, c.u_d, c.u_q) for c in got] == [(0, 1.0, 2.0), (1, 327.67, 0.0)]
+    assert link.latency_percentiles() is not None
+
+
+def test_command_timeout_holds_the_drive_disabled_and_reports_warn(setup):
+    link, inv, samples = setup
+    feed(inv, 0)
+    wait_for(lambda: samples, 5, what='first sample')
+    link.set_forwarding(True)
+    time.sleep(0.3)                                  # > command_timeout, no command
+    assert link.command_timed_out and link.health()[0] == WARN
+    disables = [c for c in commands(inv) if not c.enable]
+    assert len(disables) >= 2 and all(c.u_d == c.u_q == 0.0 for c in disables)
+
+
+def test_error_frames_and_bus_off_reopen_the_bus(setup):
+    link, inv, _ = setup
+    inv.send(can.Message(arbitration_id=0x020, is_error_frame=True))          # no ACK
+    wait_for(lambda: link.counters['error_frames'] == 1, 5, what='error frame')
+    assert 'no ACK' in link.last_error and link.counters['bus_failures'] == 0
+    inv.send(can.Message(arbitration_id=0x040, is_error_frame=True))          # bus-off
+    wait_for(lambda: link.counters['bus_reopens'] == 1, 5, what='bus reopened')
+    assert link.counters['bus_failures'] == 1 and link.last_error == 'bus-off'
+    assert link.bus_open
+
+
+def test_foreign_commands_inverter_fault_and_stale_status(setup):
+    link, inv, samples = setup
+    feed(inv, 10)
+    wait_for(lambda: samples, 5, what='first sample')
+    link.set_forwarding(True)
+    link.command(0, 0.0, 0.0, True)
+    assert link.health() == (OK, 'running, drive ENABLED')
+    send(inv, proto.encode_status(5, ENABLED, 0, 300.0))      # goes back: stale
+    wait_for(lambda: link.counters['stale_counter'] == 1, 5, what='stale status')
+    send(inv, proto.encode_status(11, FAULT, 0b1, 300.0))
+    wait_for(lambda: link.health()[0] == ERROR, 5, what='fault')
+    assert link.health()[1] == 'drive FAULT: overcurrent'
+    send(inv, proto.encode_status(12, ENABLED, 0, 300.0))
+    send(inv, proto.encode_command(0, 0, 1.0, 1.0, True))      # a second controller
+    wait_for(lambda: link.counters['foreign_commands'] == 1, 5, what='foreign command')
+    link.command(0, 0.0, 0.0, True)
+    assert link.health()[0] == WARN
+
+
+def test_feedback_timeout_is_an_error_and_recovers(setup):
+    link, inv, samples = setup
+    feed(inv, 0)
+    wait_for(lambda: samples, 5, what='first sample')
+    wait_for(lambda: link.feedback_timed_out, 5, what='feedback timeout')
+    assert link.health()[0] == ERROR and 'feedback timeout' in link.health()[1]
+    feed(inv, 200, status=False)                     # counter jumped: a new epoch, accepted
+    wait_for(lambda: not link.feedback_timed_out, 5, what='recovery')
+    assert samples[-1][0] > samples[0][0]            # seq keeps increasing
+
+
+def test_unopenable_bus_is_reported_and_retried():
+    link = DriveLink(LinkConfig(interface='remote', channel='ws://127.0.0.1:9/',
+                                reconnect_backoff_min=0.01, reconnect_backoff_max=0.05),
+                     proto, lambda *a: None)
+    link.start()
+    try:
+        assert not link.bus_open
+        level, text = link.health()
+        assert level == ERROR and text.startswith('CAN bus down: cannot open CAN bus')
+        assert not link.send_disable() and link.counters['tx_dropped_bus_down'] == 1
+    finally:
+        link.stop()
+    with pytest.raises(canbus.BusOpenError, match='unknown python-can interface'):
+        DriveLink(LinkConfig(interface='nosuch'), proto, lambda *a: None)
