@@ -356,6 +356,13 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
     stats = json.loads(stats_path.read_text()) if stats_path.exists() else {}
     if stats.get('state') != 'DISABLED':
         notes.append(f"drive state at the end: {stats.get('state', 'unknown')} (expected DISABLED)")
+    if stats.get('unanswered'):
+        notes.append(f"motor_sim ran {stats['unanswered']} periods without an answer (lockstep "
+                     f"resend limit): the loop left lockstep and the comparison is void")
+    if stats.get('missed'):
+        notes.append(f"motor_sim missed {stats['missed']} cycles of its real-time clock")
+    if stats.get('trips'):
+        notes.append(f"the drive tripped {stats['trips']} time(s): faults {stats.get('faults')}")
     files = {'trace': str(out / 'trace.csv'), 'offline trace': str(out / 'offline_trace.csv'),
              'motor_sim figures': str(stats_path), 'node logs': str(out / 'logs')}
     bags = sorted((out / 'log').glob('*.mcap')) if setup.record else []
