@@ -179,7 +179,7 @@ def installed(name: str) -> Path:
     return base / 'pmsm_control' / 'lib' / 'pmsm_control' / name
 
 
-def loop_latency(which: str, seconds: float, log_dir: Path) -> None:
+def loop_latency(which: str, seconds: float, log_dir: Path, rate: float = 1000.0) -> None:
     srv = CanServer().start()
     procs = []
     diag = diagnostics()
@@ -233,7 +233,7 @@ def loop_latency(which: str, seconds: float, log_dir: Path) -> None:
                     sent[c] = time.perf_counter()
                 for f in frames:
                     bus.send(canbus.to_message(f))
-                next_t = t0 + (feed.k - k0) * 1e-3
+                next_t = t0 + (feed.k - k0) / rate
                 while time.perf_counter() < next_t:
                     time.sleep(0.0002)
             return feed.k - k0
@@ -257,7 +257,7 @@ def loop_latency(which: str, seconds: float, log_dir: Path) -> None:
         stop.set()
         ls = sorted(lat)
         p = (lambda q: ls[min(len(ls) - 1, int(q * len(ls)))] * 1e3)
-        print(f'   {which:34s} {p(0.5):7.3f} {p(0.99):7.3f} {ls[-1] * 1e3:8.3f}   '
+        print(f'   {which + f" {rate:g} Hz":34s} {p(0.5):7.3f} {p(0.99):7.3f} {ls[-1] * 1e3:8.3f}   '
               f'{n - len(ls):5d} of {n}')
         d = diag.get('drive_bridge: CAN drive link', {})
         print(f'   {"":34s} inside the bridge (sample complete -> command sent): p50 '
@@ -281,19 +281,25 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seconds', type=float, default=5.0, help='loop measurement per case')
     ap.add_argument('--skip-loop', action='store_true', help='sections 1-3 only (no ROS)')
+    ap.add_argument('--low-rate', type=float, default=250.0,
+                    help='also run the baseline at this sample rate [Hz] (0: skip): shows '
+                         'the latency without the backlog a loaded machine builds at 1 kHz')
     args = ap.parse_args()
     bus_load()
     codec_cost()
     throughput()
     if args.skip_loop:
         return 0
-    print(f'\n4. loop latency at 1 kHz, feedback frame -> command frame at the inverter [ms], '
+    print(f'\n4. loop latency, feedback frame -> command frame at the inverter [ms], '
           f'{args.seconds:g} s per case; load average {os.getloadavg()[0]:.1f} on '
           f'{os.cpu_count()} CPUs')
     print(f'   {"controller":34s} {"p50":>7s} {"p99":>7s} {"max":>8s}   unanswered')
     with tempfile.TemporaryDirectory(prefix='bench_can_') as tmp:
         loop_latency('echo_controller (baseline)', args.seconds, Path(tmp))
         loop_latency('speed_controller', args.seconds, Path(tmp))
+        if args.low_rate:
+            loop_latency('echo_controller (baseline)', args.seconds, Path(tmp), args.low_rate)
+            loop_latency('speed_controller', args.seconds, Path(tmp), args.low_rate)
     return 0
 
 

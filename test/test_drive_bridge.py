@@ -59,7 +59,10 @@ class Controller:
         st = unpack_state(msg)
         self.states.append(st)
         if self.respond:
-            self.command(st.seq, u_d=0.01 * (st.seq % 1000), u_q=-2.5)
+            # u_d carries the inverter's sample counter (omega encodes k, see
+            # Inverter.sample_values), so a test can check the frame's ``answers``.
+            k = round((st.omega - 10.0) / 0.001)
+            self.command(st.seq, u_d=0.01 * (k % 256), u_q=-2.5)
 
     def command(self, seq, u_d=1.0, u_q=2.0, enable=1.0):
         self.cmd_pub.publish(pack_command(DriveCommand(float(seq), 0.0, u_d, u_q, enable)))
@@ -147,7 +150,7 @@ def test_feedback_to_state_and_command_to_frame_then_sigint_disables(
     cmds = enabled_commands(inverter)
     for c in cmds[-50:]:
         assert c.u_q == pytest.approx(-2.5, abs=0.005)
-        assert 0.0 <= c.u_d <= 10.0
+        assert c.answers == round(c.u_d / 0.01)     # the inverter's counter of the sample
     counters = [c.counter for _, c in inverter.commands]
     assert all((b - a) % 256 == 1 for a, b in zip(counters, counters[1:]))  # rolling counter
     controller.respond = False

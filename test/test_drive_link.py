@@ -106,6 +106,8 @@ def test_foreign_commands_inverter_fault_and_stale_status(setup):
     wait_for(lambda: samples, 5, what='first sample')
     link.set_forwarding(True)
     link.command(0, 0.0, 0.0, True)
+    # seq 0 is the inverter's sample 10: ``answers`` carries the inverter's counter.
+    assert [c.answers for c in commands(inv) if c.enable] == [10]
     assert link.health() == (OK, 'running, drive ENABLED')
     send(inv, proto.encode_status(5, ENABLED, 0, 300.0))      # goes back: stale
     wait_for(lambda: link.counters['stale_counter'] == 1, 5, what='stale status')

@@ -99,7 +99,10 @@ class DriveLink:
         self.command_timed_out = False
         self._last_seq_sent = -1
         self._published_seq = -1
-        self._rx_time = [(-1, 0.0)] * _RING
+        # seq -> (seq, inverter counter, reception time) of the last _RING samples: the
+        # command's ``answers`` is the inverter's own counter of the sample, which
+        # differs from seq mod 256 once the bridge missed a sample or resynchronised.
+        self._rx = [(-1, 0, 0.0)] * _RING
         self.latencies: deque[float] = deque(maxlen=_LATENCY_WINDOW)
         self._health = (OK, '')
 
@@ -159,8 +162,8 @@ class DriveLink:
     def send_disable(self) -> bool:
         """One disable frame (enable 0, zero voltage)."""
         self._last_disable = self._clock()
-        ok = self._send(lambda k: self.proto.disable_command(
-            k, max(self._published_seq, 0) % COUNTER_MODULO))
+        newest = self._rx[self._published_seq % _RING][1] if self._published_seq >= 0 else 0
+        ok = self._send(lambda k: self.proto.disable_command(k, newest))
         if ok:
             self.counters['disable_frames'] += 1
         return ok
@@ -174,7 +177,7 @@ class DriveLink:
             lo, hi = self.proto.signal_range('DriveCommand', 'u_d')
             if not (lo <= u_d <= hi and lo <= u_q <= hi):
                 self.counters['commands_saturated'] += 1
-            answers = int(seq) % COUNTER_MODULO
+            answers = self._rx[int(seq) % _RING][1]
             try:
                 sent = self._send(lambda k: self.proto.encode_command(
                     k, answers, u_d, u_q, enable, clamp=True))
@@ -193,9 +196,7 @@ class DriveLink:
         if self.command_timed_out:
             self.command_timed_out = False
             self._notify()
-        t_seq, t_rx = self._rx_time[int(seq) % _RING]
-        if t_seq == int(seq):
-            self.latencies.append(now - t_rx)
+        self.latencies.append(now - self._rx[int(seq) % _RING][2])
         return None
 
     def _check_command(self, seq: float) -> str | None:
@@ -210,6 +211,8 @@ class DriveLink:
             return f'seq {seq} already answered (last {self._last_seq_sent})'
         if seq > self._published_seq:
             return f'seq {seq} answers no published sample (newest {self._published_seq})'
+        if self._rx[seq % _RING][0] != seq:
+            return f'seq {seq} is too old (more than {_RING} samples)'
         return None
 
     # ---- reception ------------------------------------------------------------------
@@ -326,7 +329,7 @@ class DriveLink:
         if self.feedback_timed_out:
             self.feedback_timed_out = False
             self._notify()
-        self._rx_time[seq % _RING] = (seq, t_rx)
+        self._rx[seq % _RING] = (seq, sample.counter, t_rx)
         self._published_seq = seq
         c['samples'] += 1
         self._on_sample(seq, sample, self.status, t_rx)
