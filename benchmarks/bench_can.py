@@ -257,7 +257,8 @@ def loop_latency(which: str, seconds: float, log_dir: Path, rate: float = 1000.0
         stop.set()
         ls = sorted(lat)
         p = (lambda q: ls[min(len(ls) - 1, int(q * len(ls)))] * 1e3)
-        print(f'   {which + f" {rate:g} Hz":34s} {p(0.5):7.3f} {p(0.99):7.3f} {ls[-1] * 1e3:8.3f}   '
+        label = f'{which} {rate:g} Hz'
+        print(f'   {label:34s} {p(0.5):7.3f} {p(0.99):7.3f} {ls[-1] * 1e3:8.3f}   '
               f'{n - len(ls):5d} of {n}')
         d = diag.get('drive_bridge: CAN drive link', {})
         print(f'   {"":34s} inside the bridge (sample complete -> command sent): p50 '
