@@ -360,3 +360,25 @@ def test_parameter_defaults_match_config_file():
     data = yaml.safe_load((REPO / 'config' / 'drive_bridge.yaml').read_text())
     params = data['drive_bridge']['ros__parameters']
     assert params == {name: spec[0] for name, spec in PARAMETERS.items()}
+
+
+def test_parameters_at_run_time_timeouts_yes_bus_no(spawn, server, inverter, controller):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    bridge = start_bridge(spawn, server)
+    wait_bridge_up(bridge, controller, inverter)
+    client = AsyncParameterClient(controller.node, 'drive_bridge')
+    assert client.wait_for_services(DEADLINE)
+
+    def set_one(name, value):
+        fut = client.set_parameters([Parameter(name, value=value)])
+        wait_for(fut.done, DEADLINE, what=f'set {name}')
+        return fut.result().results[0]
+
+    assert set_one('command_timeout', 0.05).successful
+    r = set_one('channel', 'ws://127.0.0.1:1/')
+    assert not r.successful and 'takes effect at configure' in r.reason
+    r = set_one('feedback_timeout', 50.0)
+    assert not r.successful and 'feedback_timeout' in r.reason
+    r = set_one('reconnect_backoff_max', 0.05)
+    assert not r.successful and 'must be >= reconnect_backoff_min' in r.reason
