@@ -176,7 +176,7 @@ def delta(after, before):
     return {k: after[k] - before.get(k, 0) for k in after}
 
 
-def test_duplicate_reordered_and_missing_samples_are_counted(controller, drive):
+def test_duplicate_reordered_missing_and_nan_samples(controller, drive):
     before = drive.fresh_start()
     first = drive.seq
     drive.run(10)                                  # first .. first+9 answered
@@ -187,10 +187,16 @@ def test_duplicate_reordered_and_missing_samples_are_counted(controller, drive):
     drive.spin_until(lambda: drive.commands[-1].seq == last + 3, 5.0, 'the answer to the gap')
     assert [c.seq for c in drive.commands] == list(range(first, last + 1)) + [last + 3], \
         drive.commands[:3]
+    # A sample with a non-finite measurement: answered with enable=0, never fed to the law.
+    drive.plant.x[2] = math.nan
+    drive.publish_state(last + 4)
+    drive.spin_until(lambda: drive.commands[-1].seq == last + 4, 5.0, 'the answer to NaN')
+    assert drive.commands[-1][2:] == (0.0, 0.0, 0.0)
     d = delta(drive.counters(), before)
     assert (d['samples'], d['dropped_duplicate'], d['dropped_reordered'], d['seq_gaps']) == \
-        (11, 1, 1, 2)
-    for _ in range(3):                             # keep SEQ ahead of what was sent
+        (12, 1, 1, 2)
+    assert d['bad_measurement'] == 1
+    for _ in range(4):                             # keep SEQ ahead of what was sent
         next(SEQ)
 
 
@@ -287,7 +293,7 @@ def test_rejected_change_leaves_the_running_law_untouched(ros):
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(os.environ['ROS_DOMAIN_ID']) % 100 + 1)
-    node = SpeedController(context=ctx)
+    node = SpeedController(warm_up=False, context=ctx)
     try:
         state = DriveState(0, 0.0, 10.0, 0.0, 0.1, 1.0, 311.0, ENABLED_WORD)
         for seq in range(5):
@@ -307,3 +313,16 @@ def test_rejected_change_leaves_the_running_law_untouched(ros):
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize('override, key', [
+    ('bntsmc.p1:=11', 'bntsmc.p1'),        # built off-line: 11/5 outside (1, 2)
+    ('bntsmc.p1:=8', 'bntsmc.p1'),         # descriptor: even exponent
+    ('bntsmc.c1:=500', 'bntsmc.c1'),       # integer for a double parameter
+    ('controller:=lqr', 'controller'),
+])
+def test_bad_start_parameter_is_one_line_and_exit_2(spawn, override, key):
+    proc = spawn('speed_controller', '--ros-args', '-p', override)
+    assert proc.popen.wait(120) == 2
+    out = proc.output()
+    assert 'error:' in out and key in out and 'Traceback' not in out, out

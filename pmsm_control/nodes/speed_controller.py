@@ -102,13 +102,15 @@ class TimeStats:
 class SpeedController(Node):
     """Subscribes /speed_ref, /drive/state; publishes /drive/command and operator topics."""
 
-    def __init__(self, **node_kwargs):
+    def __init__(self, warm_up: bool = True, **node_kwargs):
+        """``warm_up=False`` skips compiling the laws not in use (embedding, tests)."""
         super().__init__('speed_controller', **node_kwargs)
         self._specs = parameter_specs()
         self.declare_parameters('', [(s.name, s.default, descriptor(s)) for s in self._specs])
         self._values = {s.name: self.get_parameter(s.name).value for s in self._specs}
         self.config = build_config(self._values)          # ConfigError: main() exits 2
-        self._warm_up_kernels()
+        if warm_up:
+            self._warm_up_kernels()
         self.law = BumplessLaw(self.config.make_controller(), self.config.make_shaper(),
                                self.config.loop.transfer_tau)
         # setpoint: last accepted raw value and the clamped one the law uses
