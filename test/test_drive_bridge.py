@@ -387,3 +387,14 @@ def test_parameters_at_run_time_timeouts_yes_bus_no(spawn, server, inverter, con
     assert not r.successful and 'feedback_timeout' in r.reason
     r = set_one('reconnect_backoff_max', 0.05)
     assert not r.successful and 'must be >= reconnect_backoff_min' in r.reason
+
+
+def test_missing_socketcan_interface_is_reported_and_retried(spawn, controller):
+    bridge = spawn('drive_bridge', '--ros-args', '-p', 'interface:=socketcan',
+                   '-p', 'channel:=nosuchcan9', '-p', 'diagnostics_period:=0.2',
+                   '-p', 'reconnect_backoff_max:=0.2')
+    wait_for(lambda: controller.diag('CAN bus down'), DEADLINE, what='bus down diagnostics')
+    status = controller.diag('CAN bus down')
+    assert status.level == b'\x02' and "no network interface 'nosuchcan9'" in status.message
+    assert 'sudo ip link' in status.message                  # says how to create it
+    assert bridge.popen.poll() is None                       # keeps retrying

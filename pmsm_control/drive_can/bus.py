@@ -33,8 +33,13 @@ class BusOpenError(RuntimeError):
     """The CAN interface cannot be opened; the message names interface and channel."""
 
 
-def check_bus_parameters(interface: str, channel: str, bitrate: int) -> None:
-    """Reject parameters that cannot name a bus, before trying to open it."""
+def check_bus_parameters(interface: str, channel: str, bitrate: int,
+                         check_exists: bool = True) -> None:
+    """Reject parameters that cannot name a bus, before trying to open it.
+
+    ``check_exists=False`` skips the check that a SocketCAN interface exists now (a
+    USB adapter may appear later; the caller retries the open).
+    """
     where = f'interface={interface!r} channel={channel!r}'
     if interface not in can.VALID_INTERFACES:
         raise BusOpenError(f'{where}: unknown python-can interface (known: '
@@ -50,7 +55,7 @@ def check_bus_parameters(interface: str, channel: str, bitrate: int) -> None:
     if interface == 'socketcan':
         if not sys.platform.startswith('linux'):
             raise BusOpenError(f'{where}: SocketCAN exists on Linux only')
-        if not Path('/sys/class/net', channel).exists():
+        if check_exists and not Path('/sys/class/net', channel).exists():
             raise BusOpenError(
                 f'{where}: no network interface {channel!r} (create it: `sudo ip link add '
                 f'dev vcan0 type vcan && sudo ip link set up vcan0`, or for a real '

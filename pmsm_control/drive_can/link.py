@@ -70,7 +70,8 @@ class DriveLink:
                  on_sample: Callable[[int, Sample, Status, float], None],
                  on_change: Callable[[], None] = lambda: None,
                  clock: Callable[[], float] = time.monotonic):
-        canbus.check_bus_parameters(config.interface, config.channel, config.bitrate)
+        canbus.check_bus_parameters(config.interface, config.channel, config.bitrate,
+                                    check_exists=False)   # a missing interface: retried
         self.config = config
         self.proto = protocol
         self._on_sample = on_sample

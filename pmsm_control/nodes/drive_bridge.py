@@ -92,11 +92,12 @@ def link_config(values: dict) -> LinkConfig:
     if values['reconnect_backoff_max'] < values['reconnect_backoff_min']:
         raise ConfigError('reconnect_backoff_max', 'must be >= reconnect_backoff_min')
     try:
-        check_bus_parameters(values['interface'], values['channel'], values['bitrate'])
+        # A missing SocketCAN interface may appear later (adapter plugged in): it is
+        # reported on /diagnostics and retried, not a configuration error.
+        check_bus_parameters(values['interface'], values['channel'], values['bitrate'],
+                             check_exists=False)
     except BusOpenError as exc:
-        # A missing SocketCAN interface may appear later (adapter plugged in): retried.
-        if 'no network interface' not in str(exc):
-            raise ConfigError('interface/channel/bitrate', str(exc)) from None
+        raise ConfigError('interface/channel/bitrate', str(exc)) from None
     return LinkConfig(**{k: values[k] for k in LinkConfig.__dataclass_fields__})
 
 
