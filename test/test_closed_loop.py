@@ -94,7 +94,10 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path):
     from rosbags.typesys import Stores, get_typestore
     with AnyReader([out / 'log'], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as bag:
         counts = {c.topic: c.msgcount for c in bag.connections}
-    assert counts.get('/drive/command', 0) >= 1600 and counts.get('/speed_ref', 0) >= 2
+    # every loop topic is in the log (how many the recorder kept is its own business:
+    # docs/mcap.md and benchmarks/bench_mcap.py)
+    assert counts.get('/drive/command', 0) > 0 and counts.get('/speed_ref', 0) >= 2
+    assert counts.get('/motor_sim/true_state', 0) > 0
 
 
 def test_a_node_that_dies_ends_the_run_with_one_line_and_no_leftovers(ros_env, tmp_path):

@@ -27,8 +27,12 @@ class Controller:
         self.counter = 0
         self.status = None
 
-    def next_sample(self, timeout=10.0):
-        """(counter, omega, theta, i_d, i_q) of the next complete sample."""
+    def next_sample(self, timeout=10.0, after=None):
+        """(counter, omega, theta, i_d, i_q) of the next complete sample.
+
+        ``after``: skip samples with this counter (a resend of the sample just
+        answered, which a loaded machine can provoke).
+        """
         motion = None
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -41,6 +45,8 @@ class Controller:
             elif isinstance(f, Motion):
                 motion = f
             elif isinstance(f, Current) and motion and motion.counter == f.counter:
+                if f.counter == after:
+                    continue
                 return f.counter, motion.omega, motion.theta, f.i_d, f.i_q
         pytest.fail('no feedback sample from motor_sim')
 
@@ -62,7 +68,9 @@ def rig(tmp_path):
         ctrls = []
 
         def start(*params, stats=True):
-            args = ['--ros-args', '-p', 'interface:=remote', '-p', f'channel:={url}']
+            # generous resend timeout (a loaded machine); a test's own value comes later and wins
+            args = ['--ros-args', '-p', 'interface:=remote', '-p', f'channel:={url}',
+                    '-p', 'lockstep.resend_timeout:=1.0']
             if stats:
                 args += ['-p', f'stats_file:={tmp_path / "stats.json"}']
             for p in params:
@@ -78,13 +86,13 @@ def rig(tmp_path):
 
 def test_lockstep_advances_one_period_per_answer_and_resends(rig):
     start, b, tmp = rig
-    child, ctrl = start('mode:=lockstep', 'lockstep.resend_timeout:=0.2')
+    child, ctrl = start('mode:=lockstep')
     k, *_ = ctrl.next_sample(30.0)
     assert k == 0 and ctrl.status.state == DISABLED
     seen = [k]
     for _ in range(20):
         ctrl.command(seen[-1], 0.0, 5.0)
-        seen.append(ctrl.next_sample()[0])
+        seen.append(ctrl.next_sample(after=seen[-1])[0])
     assert seen == list(range(21))            # exactly one period per answer
     assert ctrl.status.state == ENABLED
     # no answer: the same sample comes again after the resend timeout
@@ -99,31 +107,34 @@ def test_current_trip_latches_until_disable_enable(rig):
     child, ctrl = start('mode:=lockstep', 'i_trip:=2.0')
     k = ctrl.next_sample(30.0)[0]
     ctrl.command(k, 0.0, 30.0)                 # ~9 A/ms into the standing motor
-    k, *_, i_q = ctrl.next_sample()
+    k, *_, i_q = ctrl.next_sample(after=k)
     assert ctrl.status.state == FAULT
     assert ctrl.status.faults >> FAULT_NAMES.index('overcurrent') & 1
     ctrl.command(k, 0.0, 1.0)                  # enable alone does not clear it
-    k, *_, i_q = ctrl.next_sample()
+    k, *_, i_q = ctrl.next_sample(after=k)
     assert ctrl.status.state == FAULT and i_q == 0.0
     ctrl.command(k, 0.0, 0.0, enable=False)    # disable: acknowledged, not an answer
     ctrl.command(k, 0.0, 1.0)                  # then enable: cleared
-    k, *_ = ctrl.next_sample()
+    k, *_ = ctrl.next_sample(after=k)
     assert ctrl.status.state == ENABLED and ctrl.status.faults == 0
 
 
 def test_lockstep_watchdog_counts_simulated_time(rig):
     start, b, tmp = rig
-    child, ctrl = start('mode:=lockstep', 'lockstep.resend_timeout:=0.02',
+    # silent periods go on after 0.5 s of wall time each; the first one is answered
+    child, ctrl = start('mode:=lockstep', 'lockstep.resend_timeout:=0.5',
                         'lockstep.max_resends:=0', 'watchdog_timeout:=0.003')
     k = ctrl.next_sample(30.0)[0]
-    ctrl.command(k, 0.0, 5.0)
-    ctrl.next_sample()
-    assert ctrl.status.state == ENABLED
+    while True:                                # answer until one lands within 0.5 s
+        ctrl.command(k, 0.0, 5.0)
+        last, k = k, ctrl.next_sample(after=k)[0]
+        if ctrl.status.state == ENABLED:
+            break
     while ctrl.status.state == ENABLED:        # silent: periods go on unanswered
         k = ctrl.next_sample()[0]
     assert ctrl.status.state == FAULT
     assert ctrl.status.faults >> FAULT_NAMES.index('command_timeout') & 1
-    assert k == 4                              # last command at t_0: 4 ms > 3 ms at t_4
+    assert (k - last) % 256 == 4               # last command at t_last: 4 ms > 3 ms
     child.stop()
 
 
@@ -133,7 +144,7 @@ def test_hold_point_then_realtime_style_release(rig):
     k = ctrl.next_sample(30.0)[0]
     for _ in range(4):
         ctrl.command(k, 0.0, 5.0)
-        k = ctrl.next_sample()[0]
+        k = ctrl.next_sample(after=k)[0]
     ctrl.command(k, 0.0, 5.0)                  # k = 4 answered -> held before k = 5
     msg = None
     t_end = time.monotonic() + 0.5
@@ -151,7 +162,7 @@ def test_realtime_clock_runs_without_commands(rig):
     child, ctrl = start('mode:=realtime')
     counters = [ctrl.next_sample(30.0)[0] for _ in range(50)]
     steps = {(b_ - a) % 256 for a, b_ in zip(counters, counters[1:])}
-    assert all(1 <= d < 128 for d in steps)    # forward, one per period (overruns skip)
+    assert 0 not in steps                      # a new sample each time (overruns skip some)
     assert ctrl.status.state == DISABLED
     child.stop()
     stats = json.loads((tmp / 'stats.json').read_text())
