@@ -306,6 +306,8 @@ def test_rejected_change_leaves_the_running_law_untouched(ros):
             assert node.law is law and law.controller is ctrl and not law.pending
             assert (ctrl.x == x).all()
         assert node.get_parameter('bntsmc.p1').value == 7
+        # rclpy's own parameter is not ours to veto
+        assert node.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
         assert node.set_parameters([Parameter('bntsmc.c1', value=400.0)])[0].successful
         assert law.pending and law.controller is ctrl        # not before the next sample
         node._on_state(pack_state(state._replace(seq=5)))

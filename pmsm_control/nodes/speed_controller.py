@@ -294,6 +294,10 @@ class SpeedController(Node):
     # -- parameters -----------------------------------------------------------
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Validate a change by building the new law off-line; apply it whole or not at all."""
+        # Only our own parameters; rclpy's (use_sim_time, ...) pass through untouched.
+        params = [p for p in params if p.name in self._values]
+        if not params:
+            return SetParametersResult(successful=True)
         values = dict(self._values)
         for p in params:
             values[p.name] = p.value
