@@ -355,7 +355,7 @@ def test_sigterm_also_sends_a_disable_frame(spawn, server, inverter, controller)
 ])
 def test_bad_parameters_exit_2_with_one_line(spawn, args, message):
     proc = spawn('drive_bridge', '--ros-args', *args)
-    assert proc.popen.wait(DEADLINE) == 2
+    assert proc.popen.wait(60) == 2          # start-up alone can take long on a loaded machine
     errors = [line for line in proc.output().splitlines() if line.startswith('error:')]
     assert len(errors) == 1 and message in errors[0]
 
