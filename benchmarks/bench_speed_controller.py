@@ -22,6 +22,13 @@ gives, for every sample:
 
 Lost samples (a state with no command) and the node's seq gaps are printed too.
 Figures depend on the machine's load: compare ratios, not absolute times.
+
+The final speed is printed only as a sanity line, not as a control figure: this
+driver applies the newest command at the next period (a full period of delay) and
+holds the previous one when an answer is lost. Offline, BNTSMC+FTDO with the paper's
+gains at Ts = 1 ms loses the speed with one period of delay (the lockstep test and
+motor_sim, which applies a command at the next 0.1 ms PWM update, do not have it),
+so on a loaded machine the simulated motor here may run away; latency is unaffected.
 """
 from __future__ import annotations
 
