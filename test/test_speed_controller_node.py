@@ -312,6 +312,10 @@ def test_rejected_change_leaves_the_running_law_untouched(ros):
         assert law.pending and law.controller is ctrl        # not before the next sample
         node._on_state(pack_state(state._replace(seq=5)))
         assert law.controller is not ctrl and law.controller.gains['bntsmc'].c1 == 400.0
+        node._on_state(pack_state(state._replace(seq=math.nan)))      # dropped, counted
+        node._on_state(pack_state(state._replace(seq=6)))             # still in sequence
+        assert node.count['bad_layout'] == 1 and node.count['samples'] == 7
+        assert node.count['seq_gaps'] == 0
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)

@@ -182,6 +182,11 @@ class SpeedController(Node):
                                       throttle_duration_sec=THROTTLE_S)
             return
         seq, last = s.seq, self._last_seq
+        if not math.isfinite(seq):       # would disable every later seq comparison
+            self.count['bad_layout'] += 1
+            self.get_logger().warning(f'{STATE_TOPIC} dropped: seq {seq!r}',
+                                      throttle_duration_sec=THROTTLE_S)
+            return
         if last is not None and not self._stale:
             if seq <= last:
                 if seq == last:
