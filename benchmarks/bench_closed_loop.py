@@ -51,7 +51,8 @@ while True:
     if m is not None:
         if m.arbitration_id == 0x7FF:
             break
-        bus.send(can.Message(arbitration_id=m.arbitration_id + 1, data=m.data, is_extended_id=False))
+        bus.send(can.Message(arbitration_id=m.arbitration_id + 1, data=m.data,
+                             is_extended_id=False))
 bus.shutdown()
 '''
 
@@ -162,7 +163,8 @@ def main() -> int:
             s = ls['motor_sim']
             print(f"lockstep  {s['periods']} periods in {s['wall_s']:.2f} s: "
                   f"{s['periods_per_s']:.0f} periods/s through the full path (target >= 2000) = "
-                  f"{s['periods_per_s'] / base['round_trips_per_s']:.2f} x the bare round-trip rate")
+                  f"{s['periods_per_s'] / base['round_trips_per_s']:.2f} x the bare "
+                  f"round-trip rate")
             print(f"lockstep  feedback -> command latency p50 {1e3 * s['latency_p50_s']:.3f} ms, "
                   f"p99 {1e3 * s['latency_p99_s']:.3f} ms; resends {s['resends']}, periods "
                   f"without an answer {s['unanswered']}; speed vs offline RMS "

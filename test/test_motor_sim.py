@@ -88,18 +88,18 @@ def test_lockstep_advances_one_period_per_answer_and_resends(rig):
     start, b, tmp = rig
     child, ctrl = start('mode:=lockstep')
     k, *_ = ctrl.next_sample(30.0)
-    assert k == 0 and ctrl.status.state == DISABLED
+    assert k == 0 and ctrl.status is not None and ctrl.status.state == DISABLED
     seen = [k]
     for _ in range(20):
         ctrl.command(seen[-1], 0.0, 5.0)
         seen.append(ctrl.next_sample(after=seen[-1])[0])
-    assert seen == list(range(21))            # exactly one period per answer
+    assert seen == list(range(21)), seen      # exactly one period per answer
     assert ctrl.status.state == ENABLED
     # no answer: the same sample comes again after the resend timeout
     assert ctrl.next_sample()[0] == 20
     child.stop()
     stats = json.loads((tmp / 'stats.json').read_text())
-    assert stats['periods'] == 20 and stats['resends'] >= 1 and stats['mode'] == 'lockstep'
+    assert stats['periods'] == 20 and stats['resends'] >= 1 and stats['mode'] == 'lockstep', stats
 
 
 def test_current_trip_latches_until_disable_enable(rig):

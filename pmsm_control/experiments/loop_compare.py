@@ -79,8 +79,8 @@ def segments(scenario: Scenario) -> list[Segment]:
         starts.update(first_sample(t, Ts) for t in sig.times[1:])
     starts = sorted(k for k in starts if k < n)
     ends = starts[1:] + [n]
-    return [Segment(a, b, value_at(scenario.speed_ref, a, Ts), value_at(scenario.load_torque, a, Ts))
-            for a, b in zip(starts, ends)]
+    return [Segment(a, b, value_at(scenario.speed_ref, a, Ts),
+                    value_at(scenario.load_torque, a, Ts)) for a, b in zip(starts, ends)]
 
 
 def assemble_trace(rows: np.ndarray, d1_hat: list[float], scenario: Scenario,

@@ -69,11 +69,13 @@ class InverterSettings:
         check_number(f'{prefix}i_trip', self.i_trip, minimum=0.0, strict=True)
         n = self.Ts / self.pwm_period
         if abs(n - round(n)) > 1e-6 * n:
-            raise ConfigError(f'{prefix}pwm_period', f'must divide the control period '
-                                                     f'({self.Ts:g} s / {self.pwm_period:g} s = {n:g})')
+            raise ConfigError(f'{prefix}pwm_period',
+                              f'must divide the control period '
+                              f'({self.Ts:g} s / {self.pwm_period:g} s = {n:g})')
         if self.watchdog_timeout < self.Ts:
-            raise ConfigError(f'{prefix}watchdog_timeout', f'must be at least one control period '
-                                                           f'({self.Ts:g} s), got {self.watchdog_timeout:g}')
+            raise ConfigError(f'{prefix}watchdog_timeout',
+                              f'must be at least one control period ({self.Ts:g} s), '
+                              f'got {self.watchdog_timeout:g}')
 
     @property
     def pieces(self) -> int:

@@ -164,7 +164,8 @@ class Bringup:
         for c in self.children:
             rc = c.popen.poll()
             if rc is not None:
-                raise BringupError(f'{c.name} exited with code {rc} (log {c.log_path}: {c.tail(3)})')
+                raise BringupError(f'{c.name} exited with code {rc} '
+                                   f'(log {c.log_path}: {c.tail(3)})')
 
     def get(self, name: str) -> Child | None:
         return next((c for c in self.children if c.name == name), None)

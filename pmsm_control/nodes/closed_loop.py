@@ -53,7 +53,8 @@ class _Parser(argparse.ArgumentParser):
 def parse_args(argv):
     p = _Parser(prog='closed_loop', description=__doc__.split('\n')[0])
     p.add_argument('--scenarios', help='scenario file (default: config/scenarios/closed_loop.yaml)')
-    p.add_argument('--scenario', default=DEFAULT_SCENARIO, help='scenario name (default: %(default)s)')
+    p.add_argument('--scenario', default=DEFAULT_SCENARIO,
+                   help='scenario name (default: %(default)s)')
     p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
     p.add_argument('--out', type=Path, help='output directory (default: out/closed_loop-<time>)')
     p.add_argument('--controller', default='bntsmc_ftdo', help='control law (default: %(default)s)')
@@ -99,7 +100,8 @@ class Setup:
         self.motor, self.limits = load_motor_file(self.motor_file)
         self.cls = controller_class(args.controller)
         self.Ts = self.scenario.control_period
-        self.controller = make_controller(args.controller, self.gains, self.motor, self.limits, self.Ts)
+        self.controller = make_controller(args.controller, self.gains, self.motor, self.limits,
+                                          self.Ts)
         shaper = self.gains.get('shaper') or ShaperGains()
         self.shaper_tau = shaper.tau
         self.true_motor = true_motor(self.motor, self.scenario)
@@ -236,15 +238,19 @@ def _unmet(drv: Driver, record: bool) -> list[str]:
     """Conditions of 'every node is up' that do not hold yet, in words."""
     n = drv.node
     rec = 1 if record else 0
+    subs = {name: pub.get_subscription_count() for name, pub in drv.pub.items()}
     need = [
-        ('speed_controller subscribed to /speed_ref', drv.pub['speed_ref'].get_subscription_count() >= 1 + rec),
-        ('motor_sim subscribed to /load_torque', drv.pub['load'].get_subscription_count() >= 1 + rec),
-        ('motor_sim subscribed to /motor_sim/run_until', drv.pub['run_until'].get_subscription_count() >= 1),
-        ('motor_sim publishing /motor_sim/true_state', n.count_publishers('/motor_sim/true_state') >= 1),
+        ('speed_controller subscribed to /speed_ref', subs['speed_ref'] >= 1 + rec),
+        ('motor_sim subscribed to /load_torque', subs['load'] >= 1 + rec),
+        ('motor_sim subscribed to /motor_sim/run_until', subs['run_until'] >= 1),
+        ('motor_sim publishing /motor_sim/true_state',
+         n.count_publishers('/motor_sim/true_state') >= 1),
         ('drive_bridge publishing /drive/state', n.count_publishers('/drive/state') >= 1),
-        ('speed_controller subscribed to /drive/state', n.count_subscribers('/drive/state') >= 1 + rec),
+        ('speed_controller subscribed to /drive/state',
+         n.count_subscribers('/drive/state') >= 1 + rec),
         ('speed_controller publishing /drive/command', n.count_publishers('/drive/command') >= 1),
-        ('drive_bridge subscribed to /drive/command', n.count_subscribers('/drive/command') >= 1 + rec),
+        ('drive_bridge subscribed to /drive/command',
+         n.count_subscribers('/drive/command') >= 1 + rec),
     ]
     if record:
         for topic in RECORDED:

@@ -167,6 +167,7 @@ class MotorSim(Node):
         self._deferred_disable = False
         self._last_status: tuple | None = None
         self._last_status_k = -10**9
+        self._last_sent_k = -1
         self._rows: list[tuple] = []
         self._lock = threading.Lock()
         self._gate = threading.Condition()
@@ -227,10 +228,13 @@ class MotorSim(Node):
         state, faults = _STATE_INT[sample.state], fault_bits(sample.faults)
         if self._invalid_event:
             faults |= 1 << FAULT_NAMES.index('command_invalid')
-        if (state, faults) != self._last_status or \
+        # A resend carries the status again: a bridge that joined late accepts no
+        # sample before it has seen a DriveStatus.
+        if (state, faults) != self._last_status or sample.k == self._last_sent_k or \
                 sample.k - self._last_status_k >= self._status_every:
             self._send_status(k8, state, faults)
             self._last_status_k = sample.k
+        self._last_sent_k = sample.k
         for frame in self.protocol.encode_sample(k8, sample.omega, self._theta(sample.theta),
                                                  sample.i_d, sample.i_q):
             self.bus.send(to_message(frame))
