@@ -10,12 +10,12 @@ speed_controller:
     speed_limit: 125.0  # [rad/s] largest |setpoint|; larger ones are clamped
     transfer_tau: 0.02  # [s] decay time of the bumpless-transfer offset (0: none)
     motor:
-      R_s: 0.92  # stator phase resistance [Ohm] (read-only)
-      L_d: 0.003325  # d-axis inductance [H] (read-only)
-      L_q: 0.003325  # q-axis inductance [H] (read-only)
-      Phi: 0.32  # permanent-magnet flux linkage [Wb] (read-only)
-      J: 0.0027  # rotor + load inertia [kg m^2] (read-only)
-      B: 0.0005  # viscous friction [N m s/rad]; not in the paper (NOTES.md) (read-only)
+      R_s: 0.92  # stator phase resistance [Ohm]
+      L_d: 0.003325  # d-axis inductance [H]
+      L_q: 0.003325  # q-axis inductance [H]
+      Phi: 0.32  # permanent-magnet flux linkage [Wb]
+      J: 0.0027  # rotor + load inertia [kg m^2]
+      B: 0.0005  # viscous friction [N m s/rad]; not in the paper (NOTES.md)
       n_p: 4  # pole pairs (read-only)
     limits:
       V_dc: 311.0  # [V] DC-link voltage; the voltage command is limited to |u_dq| <= V_dc/sqrt(3)

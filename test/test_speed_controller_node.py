@@ -32,7 +32,7 @@ ENABLED_WORD = float(status_word(ENABLED, 0))
 LOAD = 0.5   # N m, the paper's start load
 #: seq continues across the tests: they all talk to the same node process
 SEQ = itertools.count()
-DEFAULTS = dict(controller='bntsmc_ftdo', bntsmc__p1=7, bntsmc__q1=5, bntsmc__k2=1200.0,
+DEFAULTS = dict(controller='bntsmc_ftdo', bntsmc__p1=7, bntsmc__q1=5, bntsmc__k2=1200.0, motor__Phi=0.32,
                 state_timeout=1.0)
 
 
@@ -261,6 +261,9 @@ def test_parameters_set_and_rejected_with_reasons(controller, drive):
     assert 'bntsmc.k2' in rejected(bntsmc__k2=-5.0)
     reason = rejected(control_period=2e-3)
     assert 'read-only' in reason and 'control_period' in reason
+    reason = rejected(motor__n_p=5)
+    assert 'read-only' in reason and 'motor.n_p' in reason
+    assert 'motor.R_s' in rejected(motor__R_s=-0.5)
     # Caught by building the new law off-line (the node's callback):
     reason = rejected(bntsmc__p1=11)                    # 11/5 > 2
     assert 'bntsmc.p1' in reason and 'p/q' in reason
@@ -271,6 +274,7 @@ def test_parameters_set_and_rejected_with_reasons(controller, drive):
     assert drive.get('bntsmc.p1') == 7 and drive.get('bntsmc.k2') == 1200.0
     # Accepted: a gain, a consistent pair atomically (11/7 in (1, 2)), a controller switch.
     assert drive.set(bntsmc__k2=1500.0)[0].successful
+    assert drive.set(motor__Phi=0.33)[0].successful     # the nominal model is live too
     res = drive.call(drive.params.set_parameters_atomically(
         [Parameter('bntsmc.p1', value=11), Parameter('bntsmc.q1', value=7)]))
     assert res.result.successful, res.result.reason
@@ -283,7 +287,7 @@ def test_parameters_set_and_rejected_with_reasons(controller, drive):
     assert diag['active_controller'] == 'pi'           # ...which has come
     d = delta(drive.counters(), before)
     assert d['param_changes_rejected'] == 4      # the descriptor rejections never reach the node
-    assert d['param_changes_applied'] == 3
+    assert d['param_changes_applied'] == 4
     drive.set(**DEFAULTS)
 
 

@@ -41,7 +41,7 @@ def test_every_parameter_is_described_and_typed():
 
 def test_read_only_are_exactly_the_hardware_facts():
     ro = {s.name for s in parameter_specs() if s.read_only}
-    assert ro == {'control_period'} | {f'motor.{f.name}' for f in dataclasses.fields(MotorParams)}
+    assert ro == {'control_period', 'motor.n_p'}
 
 
 def test_exponents_get_an_odd_step_range():

@@ -74,8 +74,13 @@ class LoopSettings:
                               f'({2 * self.control_period:g} s), got {self.state_timeout:g}')
 
 
-READ_ONLY_SECTIONS = ('motor',)
-READ_ONLY_NAMES = ('control_period',)
+# Live changes are allowed for every gain and for the nominal motor model (an
+# identified R_s or Phi, a new load inertia J: the law is rebuilt off-line, checked,
+# and taken over bumplessly like any gain change). Read-only are the facts a live
+# change cannot make true: the drive sets the sample period, and the pole-pair count
+# is the machine's construction.
+READ_ONLY_SECTIONS: tuple[str, ...] = ()
+READ_ONLY_NAMES = ('control_period', 'motor.n_p')
 
 
 class ParamSpec(NamedTuple):
