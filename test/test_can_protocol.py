@@ -60,6 +60,19 @@ def test_theta_wraps_into_one_turn():
         assert m.theta == pytest.approx(expect, abs=proto.theta_lsb)
 
 
+def test_theta_top_raw_code_encodes():
+    # The DBC's theta maximum must admit raw 65535 (= 65535 LSB, just below 2 pi): it
+    # once read 6.283089433 < 65535 LSB and angles within ~1 LSB of 2 pi failed.
+    lsb = proto.theta_lsb
+    lo, hi = proto.signal_range('DriveFeedbackMotion', 'theta')
+    assert lo == 0.0 and hi >= 65535 * lsb
+    top = proto.decode(*proto.encode_motion(0, 0.0, 65535 * lsb))
+    assert top.theta == pytest.approx(65535 * lsb, abs=1e-12)
+    assert proto.decode(*proto.encode_motion(0, 0.0, 65535.4 * lsb)).theta == top.theta
+    # 2 pi - 1e-9 is nearer raw 65536 = raw 0 on the circle: it wraps, never fails.
+    assert proto.decode(*proto.encode_motion(0, 0.0, 2 * math.pi - 1e-9)).theta == 0.0
+
+
 def test_status_round_trip_and_status_word():
     for state in (P.DISABLED, P.ENABLED, P.FAULT):
         for faults in (0, 1, 0b10100000, 255):

@@ -205,12 +205,11 @@ def test_every_angle_below_2pi_can_be_encoded():
 
     import numpy as np
 
-    from pmsm_control.nodes.motor_sim import wire_theta
+    # The DBC's theta maximum covers raw 65535, so motor_sim sends any angle as is.
     lsb = PROTO.theta_lsb
     for th in np.concatenate([np.linspace(0.0, 3 * lsb, 50),
                               np.linspace(2 * math.pi - 4 * lsb, 2 * math.pi - 1e-15, 4000)]):
-        sent = wire_theta(float(th), lsb)
-        _, data = PROTO.encode_motion(0, 1.0, sent)
+        _, data = PROTO.encode_motion(0, 1.0, float(th))
         got = PROTO.decode(PROTO.motion_id, data).theta
         err = min(abs(got - th), 2 * math.pi - abs(got - th))   # on the circle
-        assert err <= 1.6 * lsb
+        assert err <= 0.5 * lsb + 1e-12

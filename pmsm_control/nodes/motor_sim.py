@@ -106,20 +106,6 @@ def unpack_rows(msg: Float64MultiArray) -> np.ndarray:
     return np.asarray(msg.data, dtype=np.float64).reshape(dims[0].size, dims[1].size)
 
 
-def wire_theta(theta: float, lsb: float, steps: int = 1 << 16) -> float:
-    """theta in [0, 2 pi), kept off the top raw code of the DBC's 16-bit angle.
-
-    Work-around: the DBC's maximum 6.283089433 lies below 65535 LSB =
-    6.28308943338, so encoding an angle that rounds to raw 65535 fails (cantools
-    range check). Such an angle (within 1.5 LSB below 2 pi) is sent as raw 65534,
-    one LSB (1e-4 rad) off; angles nearer 2 pi wrap to raw 0 anyway.
-    """
-    top = lsb * steps
-    if top - 1.5 * lsb <= theta < 2.0 * math.pi - 0.5 * lsb:
-        return top - 2.0 * lsb
-    return theta
-
-
 def fault_bits(faults) -> int:
     return sum(1 << FAULT_NAMES.index(f) for f in faults)
 
@@ -235,12 +221,9 @@ class MotorSim(Node):
             self._send_status(k8, state, faults)
             self._last_status_k = sample.k
         self._last_sent_k = sample.k
-        for frame in self.protocol.encode_sample(k8, sample.omega, self._theta(sample.theta),
+        for frame in self.protocol.encode_sample(k8, sample.omega, sample.theta,
                                                  sample.i_d, sample.i_q):
             self.bus.send(to_message(frame))
-
-    def _theta(self, theta: float) -> float:
-        return wire_theta(theta, self.protocol.theta_lsb)
 
     def _send_status(self, k8: int, state: int, faults: int) -> None:
         self.bus.send(to_message(self.protocol.encode_status(k8, state, faults,
