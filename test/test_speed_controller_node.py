@@ -38,9 +38,13 @@ DEFAULTS = dict(controller='bntsmc_ftdo', bntsmc__p1=7, bntsmc__q1=5, bntsmc__k2
 
 @pytest.fixture(scope='module')
 def ros():
-    rclpy.init()
+    # Other modules of the same pytest run may have initialised the default context.
+    owner = not rclpy.ok()
+    if owner:
+        rclpy.init()
     yield
-    rclpy.try_shutdown()
+    if owner:
+        rclpy.try_shutdown()
 
 
 @pytest.fixture(scope='module')
