@@ -9,6 +9,7 @@ drive_bridge:
     dbc_file: ""                 # empty: the installed config/pmsm_drive.dbc
     command_timeout: 0.01        # s without a valid /drive/command -> drive held disabled
     feedback_timeout: 0.02       # s without an inverter sample -> fault, drive held disabled
+    # (both timeouts: 0.001 .. 60 s; long ones only for lockstep simulation runs)
     reconnect_backoff_min: 0.1   # s before the first reopen of a failed bus
     reconnect_backoff_max: 2.0   # s, longest wait between reopen attempts (doubles)
     diagnostics_period: 1.0      # s between /diagnostics reports (and on every change)

@@ -154,6 +154,25 @@ def test_counter_tracker_resyncs_after_a_sender_restart():
     assert t.update(200) == 102                      # after reset: no stale check
 
 
+def test_counter_tracker_resends_keep_seq_and_congruence():
+    # The bridge's mode: seq = counter (mod 256); the same counter again is a resend
+    # of the same sample (same seq), also right after a reset (feedback timeout).
+    t = P.CounterTracker(resync_after=3, resends=True)
+    assert t.update(250) == 250 and not t.resent         # first sample: seq = counter
+    assert [t.update(k % 256) for k in range(251, 260)] == list(range(251, 260))
+    assert t.update(259 % 256) == 259 and t.resent and t.gap == 0   # resend, no raise
+    t.reset()                                            # feedback timeout
+    assert t.update(259 % 256) == 259 and t.resent       # resend after it: same seq
+    assert t.update(260 % 256) == 260 and not t.resent   # then new samples
+    t.reset()
+    assert t.update(7) == 263 and t.gap == 2             # new epoch: congruent seq
+    for k in (0, 1):                                     # restarted sender: stale...
+        with pytest.raises(P.CounterError, match='stale'):
+            t.update(k)
+    assert t.update(2) == 258 + 256 and t.resyncs == 1   # ...accepted, congruent, later
+    assert t.update(3) == 259 + 256
+
+
 def test_assembler_pairs_halves_of_one_sample_only():
     a = P.SampleAssembler()
     m = [P.Motion(k, float(k), 0.1 * k) for k in range(5)]

@@ -223,16 +223,19 @@ def test_malformed_frames_are_counted_and_dropped(spawn, server, inverter, contr
     inverter.send_raw(0x120, good, is_extended_id=True)   # extended ID: unknown
     inverter.send_raw(0x120, good[:-1])          # wrong DLC
     inverter.send_raw(0x121, bytes(8))           # wrong DLC
-    sample(k)                                    # duplicate counter
+    sample(k)                                    # same counter: a resend, same seq
     sample(k - 5)                                # stale counter
     wait_for(lambda: controller.value('stale_counter') == '1', DEADLINE,
              what='counters on /diagnostics')
     assert controller.value('unknown_id') == '2'
     assert controller.value('bad_length') == '2'
-    assert controller.value('duplicate_counter') == '1'
+    assert controller.value('resent_samples') == '1'
+    assert controller.value('duplicate_counter') == '0'
     sample(k + 1)                                # good
     wait_for(lambda: controller.states[-1].seq == seq0 + 2, DEADLINE, what='good sample k+1')
-    assert [s.seq for s in controller.states[n0:]] == [seq0 + 1, seq0 + 2]   # none from junk
+    # None from junk; the resend (if keep-last 1 delivered it) carries seq0 + 1 again.
+    seqs = [s.seq for s in controller.states[n0:]]
+    assert set(seqs) == {seq0 + 1, seq0 + 2} and seqs == sorted(seqs), seqs
     assert bridge.popen.poll() is None
 
 
@@ -348,7 +351,7 @@ def test_sigterm_also_sends_a_disable_frame(spawn, server, inverter, controller)
     (('-p', 'interface:=nosuch'), 'unknown python-can interface'),
     (('-p', 'interface:=remote', '-p', 'channel:=127.0.0.1:1'), 'URL ws://'),
     (('-p', 'dbc_file:=/nonexistent/x.dbc'), '/nonexistent/x.dbc: no such DBC file'),
-    (('-p', 'command_timeout:=20.0'), 'command_timeout out of range'),
+    (('-p', 'command_timeout:=61.0'), 'command_timeout out of range'),
     (('-p', 'bitrate:=fast'), 'bitrate'),
     (('-p', 'reconnect_backoff_min:=1.0', '-p', 'reconnect_backoff_max:=0.5'),
      'reconnect_backoff_max: must be >= reconnect_backoff_min'),
@@ -383,7 +386,7 @@ def test_parameters_at_run_time_timeouts_yes_bus_no(spawn, server, inverter, con
     assert set_one('command_timeout', 0.05).successful
     r = set_one('channel', 'ws://127.0.0.1:1/')
     assert not r.successful and 'takes effect at configure' in r.reason
-    r = set_one('feedback_timeout', 50.0)
+    r = set_one('feedback_timeout', 61.0)
     assert not r.successful and 'feedback_timeout' in r.reason
     r = set_one('reconnect_backoff_max', 0.05)
     assert not r.successful and 'must be >= reconnect_backoff_min' in r.reason

@@ -105,8 +105,9 @@ def test_foreign_commands_inverter_fault_and_stale_status(setup):
     feed(inv, 10)
     wait_for(lambda: samples, 5, what='first sample')
     link.set_forwarding(True)
-    link.command(0, 0.0, 0.0, True)
-    # seq 0 is the inverter's sample 10: ``answers`` carries the inverter's counter.
+    # seq is the unwrapped inverter counter: the first sample 10 has seq 10.
+    assert samples[0][0] == 10
+    link.command(10, 0.0, 0.0, True)
     assert [c.answers for c in commands(inv) if c.enable] == [10]
     assert link.health() == (OK, 'running, drive ENABLED')
     send(inv, proto.encode_status(5, ENABLED, 0, 300.0))      # goes back: stale
@@ -117,7 +118,7 @@ def test_foreign_commands_inverter_fault_and_stale_status(setup):
     send(inv, proto.encode_status(12, ENABLED, 0, 300.0))
     send(inv, proto.encode_command(0, 0, 1.0, 1.0, True))      # a second controller
     wait_for(lambda: link.counters['foreign_commands'] == 1, 5, what='foreign command')
-    link.command(0, 0.0, 0.0, True)
+    link.command(10, 0.0, 0.0, True)
     assert link.health()[0] == WARN
 
 
@@ -130,6 +131,45 @@ def test_feedback_timeout_is_an_error_and_recovers(setup):
     feed(inv, 200, status=False)                     # counter jumped: a new epoch, accepted
     wait_for(lambda: not link.feedback_timed_out, 5, what='recovery')
     assert samples[-1][0] > samples[0][0]            # seq keeps increasing
+
+
+def test_resend_after_feedback_timeout_keeps_seq_and_answers(setup):
+    """Lockstep motor_sim resends an unanswered sample with the same counter; after a
+    feedback timeout the bridge once counted it as a new sample (seq + 1), so every
+    later seq, and answers derived from it, was one off."""
+    link, inv, samples = setup
+    for k in (254, 255):
+        feed(inv, k)
+    wait_for(lambda: len(samples) == 2, 5, what='two samples')
+    assert [s[0] for s in samples] == [254, 255]
+    wait_for(lambda: link.feedback_timed_out, 5, what='feedback timeout')
+    feed(inv, 255)                                   # the resend of the last sample
+    wait_for(lambda: len(samples) == 3, 5, what='the resend')
+    assert samples[2][0] == 255 and samples[2][1].counter == 255   # same seq again
+    assert not link.feedback_timed_out and link.counters['resent_samples'] == 1
+    link.set_forwarding(True)
+    assert link.command(255, 1.0, 0.0, True) is None
+    for k in (256, 257):                             # then new samples, across the wrap
+        feed(inv, k)
+        wait_for(lambda: samples[-1][0] == k, 5, what=f'sample {k}')
+        assert link.command(k, 1.0, 0.0, True) is None
+    assert [s[0] for s in samples] == [254, 255, 255, 256, 257]
+    got = [c.answers for c in commands(inv) if c.enable]
+    assert got == [255, 0, 1] == [s % 256 for s in (255, 256, 257)]
+    assert link.counters['lost_samples'] == 0
+
+
+def test_new_epoch_after_feedback_timeout_keeps_seq_congruent(setup):
+    link, inv, samples = setup
+    feed(inv, 3)
+    wait_for(lambda: samples, 5, what='first sample')
+    wait_for(lambda: link.feedback_timed_out, 5, what='feedback timeout')
+    feed(inv, 9)                                     # samples 4..8 never came
+    wait_for(lambda: len(samples) == 2, 5, what='sample after the timeout')
+    assert samples[1][0] == 9 and link.counters['lost_samples'] == 5
+    link.set_forwarding(True)
+    assert link.command(9, 0.0, 0.0, True) is None
+    assert [c.answers for c in commands(inv) if c.enable] == [9]
 
 
 def test_unopenable_bus_is_reported_and_retried():

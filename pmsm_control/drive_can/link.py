@@ -56,7 +56,8 @@ class LinkConfig:
 
 COUNTER_NAMES = (
     'rx_frames', 'tx_frames', 'samples', 'lost_samples', 'unknown_id', 'bad_length',
-    'duplicate_counter', 'stale_counter', 'unpaired_frames', 'counter_resyncs',
+    'duplicate_counter', 'stale_counter', 'resent_samples', 'unpaired_frames',
+    'counter_resyncs',
     'samples_before_status', 'foreign_commands', 'error_frames', 'bus_failures',
     'bus_reopens', 'tx_errors', 'tx_dropped_bus_down', 'commands', 'commands_dropped',
     'disable_frames', 'command_timeouts', 'feedback_timeouts', 'commands_saturated')
@@ -85,7 +86,7 @@ class DriveLink:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._assembler = SampleAssembler()
-        self._tracker = CounterTracker()
+        self._tracker = CounterTracker(resends=True)   # seq = counter (mod 256)
         self._status_rejects = 0
         self.status: Status | None = None
         self.last_error = ''
@@ -101,8 +102,8 @@ class DriveLink:
         self._last_seq_sent = -1
         self._published_seq = -1
         # seq -> (seq, inverter counter, reception time) of the last _RING samples: the
-        # command's ``answers`` is the inverter's own counter of the sample, which
-        # differs from seq mod 256 once the bridge missed a sample or resynchronised.
+        # command's ``answers`` is the inverter's own counter of the sample (equal to
+        # seq mod 256, CounterTracker(resends=True); taken from here all the same).
         self._rx = [(-1, 0, 0.0)] * _RING
         self.latencies: deque[float] = deque(maxlen=_LATENCY_WINDOW)
         self._health = (OK, '')
@@ -322,6 +323,11 @@ class DriveLink:
             return
         c['counter_resyncs'] += self._tracker.resyncs - resyncs
         c['lost_samples'] += self._tracker.gap
+        # A resend (same counter again, e.g. lockstep motor_sim got no answer) is the
+        # same sample: published again with the same seq, so that the controller's
+        # duplicate check drops it if it answered already, and a command still
+        # answers the inverter's counter of that sample.
+        c['resent_samples'] += self._tracker.resent
         if self.status is None:
             c['samples_before_status'] += 1   # state/u_dc unknown: not a full snapshot
             return

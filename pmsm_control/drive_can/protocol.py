@@ -362,12 +362,23 @@ class CounterTracker:
     that goes back (distance -127..-1). After ``resync_after`` rejected counters in a
     row (the sender restarted), the tracker accepts the new counter and continues
     the sequence from there (``resyncs`` counts that).
+
+    ``resends=True`` (the bridge's feedback samples): the sequence IS the unwrapped
+    counter, ``seq = counter (mod 256)`` always, from the first sample (seq = counter)
+    and across resets and resyncs, so that a command's ``answers = seq mod 256``
+    (DESIGN.md, "Timing of one sample"). The same counter again is not an error but
+    a resend of the same inverter sample (lockstep motor_sim resends a sample nobody
+    answered): ``update`` returns the SAME seq and sets ``resent``, also right after
+    a reset, so a resend after a feedback timeout is not counted as a new sample.
     """
 
-    def __init__(self, resync_after: int = 4):
+    def __init__(self, resync_after: int = 4, *, resends: bool = False):
         self.resync_after = resync_after
+        self.resends_ok = resends
         self.seq = -1
         self.resyncs = 0
+        self.resent = False
+        self._prev: int | None = None      # counter of seq, kept across reset()
         self.reset()
 
     def reset(self) -> None:
@@ -377,21 +388,39 @@ class CounterTracker:
         self._rejected = 0
 
     def update(self, counter: int) -> int:
-        if self.last is None:
-            self.seq += 1
+        self.resent = False
+        if self.resends_ok and self._prev is not None and counter == self._prev:
+            self.resent = True             # the same sample again: same seq
             self.gap = 0
+            self.last = counter
+            self._rejected = 0
+            return self.seq
+        if self.last is None:
+            if self.resends_ok:
+                # First sample: seq = counter; after a reset: the next seq that is
+                # congruent to the counter. How many samples the timeout lost is
+                # unknown; d - 1 is the least it can have been.
+                d = counter + 1 if self._prev is None else \
+                    (counter - self._prev) % COUNTER_MODULO
+                self.seq += d
+                self.gap = 0 if self._prev is None else d - 1
+            else:
+                self.seq += 1
+                self.gap = 0
         else:
             d = counter_delta(counter, self.last)
+            self.gap = d - 1
             if d <= 0:
                 self._rejected += 1
                 if self._rejected < self.resync_after:
                     kind = 'duplicate' if d == 0 else 'stale'
                     raise CounterError(kind, f'{kind} counter {counter} after {self.last}')
                 self.resyncs += 1
-                d = 1
+                self.gap = 0                   # the sender restarted: nothing lost
+                # Congruent mode steps forward to the counter (d in 1..255 here).
+                d = d % COUNTER_MODULO if self.resends_ok else 1
             self.seq += d
-            self.gap = d - 1
-        self.last = counter
+        self.last = self._prev = counter
         self._rejected = 0
         return self.seq
 

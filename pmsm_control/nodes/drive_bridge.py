@@ -14,7 +14,9 @@ With ``autostart`` (default) the node configures and activates itself, so that
 frame before the process exits. One /drive/state per inverter sample (both
 feedback frames with the same counter, plus the latest DriveStatus), published
 from the CAN reader thread itself (no executor hop); seq is the unwrapped
-inverter counter, stamp the ROS time at reception. Each /drive/command becomes
+inverter counter (seq mod 256 = the counter, also across feedback timeouts; a
+resent sample, same counter again, is published again with the same seq), stamp
+the ROS time at reception. Each /drive/command becomes
 one DriveCommand frame whose ``answers`` is seq mod 256 (DESIGN.md, "Timing of
 one sample"). See docs/drive_bridge.md.
 
@@ -60,10 +62,12 @@ PARAMETERS = {
     'bitrate': (1_000_000, _I, 'bit/s (socketcan: set by `ip link`, only checked here)',
                 (10_000, 1_000_000)),
     'dbc_file': ('', _S, 'protocol DBC; empty: the installed config/pmsm_drive.dbc', None),
+    # Up to 60 s: a lockstep simulation may hold a sample for long (slow controller,
+    # debugger); on an inverter the defaults (ms) are what protects the machine.
     'command_timeout': (0.01, _D, 's without a valid /drive/command before the drive is '
-                        'held disabled', (0.001, 10.0)),
+                        'held disabled', (0.001, 60.0)),
     'feedback_timeout': (0.02, _D, 's without an inverter sample before the bridge reports '
-                         'a fault and holds the drive disabled', (0.001, 10.0)),
+                         'a fault and holds the drive disabled', (0.001, 60.0)),
     'reconnect_backoff_min': (0.1, _D, 's before the first attempt to reopen a failed bus',
                               (0.01, 10.0)),
     'reconnect_backoff_max': (2.0, _D, 's, longest wait between reopen attempts (doubles)',
