@@ -23,6 +23,7 @@ import dataclasses
 import datetime
 import json
 import math
+import os
 import sys
 import threading
 import time
@@ -397,6 +398,9 @@ def main(argv=None) -> int:
         print(f'error: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
     setup.out.mkdir(parents=True, exist_ok=True)
+    # This process's own node (the scenario driver) stays on this machine too, not
+    # only its children: discovery is read from the environment at rclpy.init().
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
