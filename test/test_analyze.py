@@ -176,6 +176,11 @@ def test_bad_input_is_one_error_line_and_exit_2(tmp_path, capsys):
     start, _end = chunk_spans(path)[0]
     path.write_bytes(path.read_bytes()[:start + 100])
     _expect_error(capsys, tmp_path / 'cut', match='no speed in the log')
+    # The drive's sample clock needs the drive samples, and a positive period.
+    write_ours(tmp_path / 'nostate', *synthetic(duration=0.2))
+    _expect_error(capsys, tmp_path / 'nostate', '--sample-period', '0.001',
+                  match='needs the drive samples')
+    _expect_error(capsys, tmp_path / 'nostate', '--sample-period', '0', match='--sample-period')
 
 
 def test_installed_executable_exit_code(spawn, tmp_path):

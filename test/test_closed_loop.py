@@ -98,6 +98,18 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path):
     # docs/mcap.md and benchmarks/bench_mcap.py)
     assert counts.get('/drive/command', 0) > 0 and counts.get('/speed_ref', 0) >= 2
     assert counts.get('/motor_sim/true_state', 0) > 0
+    # Issue 5: the metrics `analyze` computes from the log agree with the offline
+    # simulator's (lockstep: on the drive's sample clock, 1 ms per sample).
+    r = subprocess.run([str(executable('analyze')), str(out / 'log'), '--sample-period',
+                        '0.001', '--json', str(tmp_path / 'analyze.json')], env=ros_env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    m_log = json.loads((tmp_path / 'analyze.json').read_text())['logs'][0]['metrics']
+    for key in METRIC_KEYS:
+        a, b = m_log[key], m_off[key]
+        assert (a is None) == (b is None), key
+        if a is not None:   # the log holds the CAN-quantised, measured speed
+            assert abs(a - b) <= (0.002 if key.endswith('_s') else 0.2), (key, a, b)
 
 
 def test_a_node_that_dies_ends_the_run_with_one_line_and_no_leftovers(ros_env, tmp_path):

@@ -1,6 +1,6 @@
 """analyze: the offline simulator's metrics, plots and CSV traces, from recorded logs.
 
-    analyze LOG [LOG2 ...] [--json OUT] [--plots DIR] [--csv DIR]
+    analyze LOG [LOG2 ...] [--json OUT] [--plots DIR] [--csv DIR] [--sample-period TS]
 
 LOG is a bag directory (``mcap_recorder`` or ``ros2 bag record -s mcap``) or one
 ``.mcap`` file. The trace is rebuilt on the time base of ``/speed`` (or, without it,
@@ -13,6 +13,13 @@ the omega of ``/drive/state``), times are log (receive) times:
 - the trace starts at the first ``/speed_ref`` message (the commanded setpoint is
   unknown before it); ``load_torque`` is 0 before its first message, so publish the
   initial load before the setpoint for a run that starts loaded;
+- ``--sample-period TS``: use the drive's sample clock instead of log times. A
+  lockstep run (closed_loop, motor_sim ``mode: lockstep``) advances simulated time
+  by TS per answered sample, however long the wall clock took, so its log times are
+  not its time. Sample k of ``/drive/state`` is at (seq_k - seq_0) TS; speed samples
+  are put on the sample they answer (the last state received before them), every
+  other message between the two samples around its log time (so a setpoint published
+  while the simulator holds before sample k acts from sample k, as offline).
 - metrics: ``pmsm_control.experiments.metrics.compute_metrics`` (the one metrics
   module, events found from the signals), so a log and a simulation of the same
   scenario are compared with the same definitions.
@@ -30,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pmsm_control.config_errors import ConfigError, exit_on_config_error
+from pmsm_control.config_errors import ConfigError, check_number, exit_on_config_error
 from pmsm_control.drive_interface import C, COMMAND_LABEL, COMMAND_TOPIC, S, STATE_LABEL, \
     STATE_TOPIC
 from pmsm_control.logs.series import Log, read_log
@@ -64,13 +71,43 @@ def _scalar(log: Log, topic: str):
     return s.t_ns, s.values
 
 
-def trace_from_log(log: Log) -> dict[str, np.ndarray]:
-    """The trace columns (simulate.TRACE_COLUMNS; NaN where the log lacks a topic)."""
+def sample_clock(log: Log, sample_period: float):
+    """Map log times [ns] onto the drive's sample clock [ns] (see ``--sample-period``)."""
+    state = _array_column(log, STATE_TOPIC, STATE_LABEL, S['seq'])
+    if state is None:
+        raise ConfigError(f'{log.path}: {STATE_TOPIC}',
+                          '--sample-period needs the drive samples in the log')
+    log_ns, seq = state
+    first = np.r_[True, seq[1:] > np.maximum.accumulate(seq)[:-1]]  # resends: first copy
+    log_ns, seq = log_ns[first], seq[first]
+    clock_ns = (seq - seq[0]) * (sample_period * 1e9)
+
+    def remap(src, snap: bool = False):
+        if src is None:
+            return None
+        t_ns, values = src
+        if snap:
+            k = np.clip(np.searchsorted(log_ns, t_ns, side='right') - 1, 0, None)
+            return clock_ns[k], values
+        return np.interp(t_ns, log_ns, clock_ns), values
+    return remap
+
+
+def trace_from_log(log: Log, sample_period: float | None = None) -> dict[str, np.ndarray]:
+    """The trace columns (simulate.TRACE_COLUMNS; NaN where the log lacks a topic).
+
+    ``sample_period``: put the trace on the drive's sample clock (``--sample-period``).
+    """
+    def remap(src, snap=False):
+        return src
+    if sample_period is not None:
+        remap = sample_clock(log, sample_period)
     speed = _scalar(log, '/speed') or _array_column(log, STATE_TOPIC, STATE_LABEL, S['omega'])
+    speed = remap(speed, snap=True)
     if speed is None:
         raise ConfigError(log.path, 'no speed in the log (needs /speed or /drive/state); '
                           f'topics: {sorted(log.counts) or "none"}')
-    ref = _scalar(log, '/speed_ref')
+    ref = remap(_scalar(log, '/speed_ref'))
     if ref is None:
         raise ConfigError(log.path, 'no /speed_ref messages (std_msgs/Float64) in the log; '
                           f'topics: {sorted(log.counts) or "none"}')
@@ -83,7 +120,7 @@ def trace_from_log(log: Log) -> dict[str, np.ndarray]:
     cols = {'t': (base - ref[0][0]) * 1e-9,
             'speed_ref': _zoh(*ref, base),
             'speed': speed[1][keep].astype(float)}
-    load = _scalar(log, '/load_torque')
+    load = remap(_scalar(log, '/load_torque'))
     cols['load_torque'] = _zoh(*load, base, before=0.0) if load else np.zeros(len(base))
     sources = {
         'i_q': _scalar(log, '/iq') or _array_column(log, STATE_TOPIC, STATE_LABEL, S['i_q']),
@@ -93,16 +130,17 @@ def trace_from_log(log: Log) -> dict[str, np.ndarray]:
         'u_q': _array_column(log, COMMAND_TOPIC, COMMAND_LABEL, C['u_q']),
     }
     for name, src in sources.items():
+        src = remap(src)
         cols[name] = _zoh(*src, base) if src else np.full(len(base), np.nan)
     return cols
 
 
-def analyze_log(path: str) -> dict:
+def analyze_log(path: str, sample_period: float | None = None) -> dict:
     """Read one log; return {'path', 'trace', 'metrics', 'counts', 'warnings', ...}."""
     from pmsm_control.experiments.metrics import compute_metrics
 
     log = read_log(path, topics=NEEDED)
-    trace = trace_from_log(log)
+    trace = trace_from_log(log, sample_period)
     try:
         metrics = compute_metrics(trace['t'], trace['speed_ref'], trace['speed'],
                                   trace['load_torque'])
@@ -199,15 +237,19 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--json', type=Path, help='write metrics and counts as JSON here')
     p.add_argument('--plots', type=Path, help='write speed/i_q/d1_hat plots (PNG) here')
     p.add_argument('--csv', type=Path, help='write one trace CSV per log here')
+    p.add_argument('--sample-period', type=float, metavar='TS',
+                   help="time base = the drive's sample counter x TS [s] (lockstep logs)")
     return p.parse_args(argv)
 
 
 @exit_on_config_error
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if args.sample_period is not None:
+        check_number('--sample-period', args.sample_period, minimum=0.0, strict=True)
     results = []
     for path in args.logs:
-        results.append(analyze_log(path))
+        results.append(analyze_log(path, args.sample_period))
         for w in results[-1]['warnings']:
             print(f'warning: {w}', file=sys.stderr)
     names = _names(args.logs)
