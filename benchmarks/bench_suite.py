@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Wall time of the paper suite (13 scenarios x 5 controllers at 0.1 ms), cold and warm.
 
-- cold: ``experiment`` in a fresh process with empty caches (PMSM_CACHE_DIR for
-  the generated loop modules, PMSM_NUMBA_CACHE for numba's code, both new
-  temporary directories): every loop and kernel is compiled;
+- cold: ``experiment`` in a fresh process with an empty cache (PMSM_CACHE_DIR, a
+  new temporary directory, holds the generated loop modules and numba's code):
+  every loop and kernel is compiled;
 - warm: the same command again, loading the compiled loops from those caches.
   This is what a user sees from the second run on.
 Both print the tables only (no CSV/PNG). CPU time (user + sys of the child) is
@@ -92,8 +92,7 @@ def main(argv=None) -> int:
                     help='simulated seconds per controller for the Python-loop baseline (default 0.2)')
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix='pmsm-bench-') as tmp:
-        env = dict(os.environ, PMSM_CACHE_DIR=str(Path(tmp) / 'loops'),
-                   PMSM_NUMBA_CACHE=str(Path(tmp) / 'numba'))
+        env = dict(os.environ, PMSM_CACHE_DIR=str(Path(tmp)))
         cold = run_suite(env)
         warm = run_suite(env)
     per_step, steps = python_loop_baseline(args.baseline_s)

@@ -8,13 +8,17 @@ paper's suite at 0.1 ms (millions of steps) would take minutes.
 
 ``njit`` compiles with an on-disk cache. numba invalidates a cached function only
 when *its own* source file changes, not when a kernel it calls (in another module)
-does, which silently runs a stale law. So the cache lives in a directory keyed on
-a hash of every source file of this package: any edit gets a fresh cache.
+does, which silently runs a stale law. So every compiled artefact of the package
+(numba's machine code, and the simulator's generated loop modules) lives in
+``cache_dir()``, a directory keyed on a hash of every source file of this package:
+any edit gets a fresh cache. Root: $PMSM_CACHE_DIR, else $XDG_CACHE_HOME/pmsm_control,
+else ~/.cache/pmsm_control (a temporary directory if none is writable).
 Set ``PMSM_NO_JIT=1`` to run the kernels interpreted (debugging, coverage, or a
-machine without numba); ``PMSM_NUMBA_CACHE`` overrides the cache root.
+machine without numba).
 """
 import hashlib
 import os
+import tempfile
 from pathlib import Path
 
 try:  # numba is a declared dependency; the fallback keeps the core importable
@@ -34,18 +38,33 @@ def _source_digest() -> str:
     return digest.hexdigest()[:16]
 
 
-def _cache_dir() -> Path:
-    root = os.environ.get('PMSM_NUMBA_CACHE')
-    if root is None:
-        base = os.environ.get('XDG_CACHE_HOME') or os.path.join(
-            os.environ.get('HOME') or '/tmp', '.cache')
-        root = os.path.join(base, 'pmsm_control', 'numba')
-    return Path(root) / _source_digest()
+SOURCE_DIGEST = _source_digest()
+
+
+def cache_dir() -> Path:
+    """This source version's cache directory (created; see the module docstring)."""
+    candidates = []
+    if os.environ.get('PMSM_CACHE_DIR'):
+        candidates.append(Path(os.environ['PMSM_CACHE_DIR']))
+    if os.environ.get('XDG_CACHE_HOME'):
+        candidates.append(Path(os.environ['XDG_CACHE_HOME']) / 'pmsm_control')
+    candidates.append(Path(os.environ.get('HOME') or tempfile.gettempdir()) / '.cache'
+                      / 'pmsm_control')
+    candidates.append(Path(tempfile.gettempdir()) / f'pmsm_control-{os.getuid()}')
+    for root in candidates:
+        path = root / SOURCE_DIGEST
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(path, os.W_OK):
+            return path
+    raise OSError('no writable cache directory for pmsm_control (set PMSM_CACHE_DIR)')
 
 
 if JIT_ENABLED:
     # Consulted by numba whenever a cache is created, i.e. at each njit below.
-    _numba.config.CACHE_DIR = str(_cache_dir())
+    _numba.config.CACHE_DIR = str(cache_dir() / 'numba')
 
 
 def njit(func):

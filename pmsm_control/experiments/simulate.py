@@ -14,32 +14,24 @@ through Python. numba can pass a compiled function as an argument, but a loop
 specialised that way is not cached on disk (the dispatcher's type is per
 process), so every process would compile every loop again. Instead, for each
 kernel this module writes a small Python module (``_LOOP_TEMPLATE``) that
-imports that kernel by name and defines the loop, under the user cache
-directory, and numba caches its machine code beside it (``cache=True``).
-numba's cache checks only the loop file's own time stamp, not the functions it
-calls, so the file name carries a hash of the sources of everything the loop
-can reach (model/, control/, _jit.py, the kernel's module and numba's version):
-changing a kernel yields a new file and a fresh compile, never stale code.
-Directory of the generated modules: $PMSM_CACHE_DIR, else
-$XDG_CACHE_HOME/pmsm_control, else ~/.cache/pmsm_control (a temporary directory
-if none is writable); numba puts their machine code where _jit.py tells it to.
+imports that kernel by name and defines the loop, and numba caches its machine
+code (``cache=True``). Both go to ``_jit.cache_dir()``, which is keyed on a hash
+of the package's sources, so changing a kernel yields a fresh compile, never
+stale code.
 """
 from __future__ import annotations
 
-import hashlib
 import importlib
 import importlib.util
 import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from pmsm_control._jit import JIT_ENABLED
+from pmsm_control._jit import JIT_ENABLED, cache_dir
 from pmsm_control.control.base import Controller
 from pmsm_control.control.shaper import pack_shaper
 from pmsm_control.experiments.scenario import Scenario, true_motor
@@ -91,41 +83,6 @@ def run_loop(xc, pc, xp, pp, xs, ps, ref_t, ref_v, load_t, load_v, Ts, n, out):
 _loops: dict[tuple[str, str], Callable] = {}
 
 
-def cache_dir() -> Path:
-    """Directory of the generated loop modules (see module docstring)."""
-    candidates = []
-    if os.environ.get('PMSM_CACHE_DIR'):
-        candidates.append(Path(os.environ['PMSM_CACHE_DIR']))
-    if os.environ.get('XDG_CACHE_HOME'):
-        candidates.append(Path(os.environ['XDG_CACHE_HOME']) / 'pmsm_control')
-    candidates.append(Path.home() / '.cache' / 'pmsm_control')
-    candidates.append(Path(tempfile.gettempdir()) / f'pmsm_control-{os.getuid()}')
-    for path in candidates:
-        try:
-            path.mkdir(parents=True, exist_ok=True)
-            if os.access(path, os.W_OK):
-                return path
-        except OSError:
-            continue
-    raise OSError('no writable cache directory for the compiled simulation loops')
-
-
-def _sources_hash(module_name: str, text: str) -> str:
-    """Hash of everything the generated loop can reach (see module docstring)."""
-    import numba
-    pkg = Path(__file__).resolve().parents[1]
-    files = sorted([*pkg.glob('control/*.py'), *pkg.glob('model/*.py'), pkg / '_jit.py'])
-    module_file = getattr(sys.modules.get(module_name), '__file__', None)
-    if module_file:
-        files.append(Path(module_file))
-    h = hashlib.sha1(text.encode())
-    h.update(numba.__version__.encode())
-    for f in files:
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:12]
-
-
 def loop_for(kernel: Callable) -> Callable:
     """The compiled closed loop calling ``kernel``; generated and imported once."""
     py = getattr(kernel, 'py_func', kernel)
@@ -135,18 +92,13 @@ def loop_for(kernel: Callable) -> Callable:
     key = (module, name)
     if key in _loops:
         return _loops[key]
-    text = _LOOP_TEMPLATE.format(module=module, name=name)
-    stem = f'pmsm_loop_{module.replace(".", "_")}_{name}'
-    mod_name = f'{stem}_{_sources_hash(module, text)}'
-    path = cache_dir() / f'{mod_name}.py'
+    mod_name = f'pmsm_loop_{module.replace(".", "_")}_{name}'
+    path = cache_dir() / 'loops' / f'{mod_name}.py'
     if not path.exists():           # never rewrite: a new mtime would void numba's cache
+        path.parent.mkdir(exist_ok=True)
         tmp = path.with_suffix(f'.{os.getpid()}.tmp')
-        tmp.write_text(text)
+        tmp.write_text(_LOOP_TEMPLATE.format(module=module, name=name))
         os.replace(tmp, path)
-        for old in [*path.parent.glob(f'{stem}_*.py'),                 # loops of older
-                    *path.parent.glob(f'__pycache__/{stem}_*')]:         # sources, their code
-            if not old.name.startswith(mod_name):
-                old.unlink(missing_ok=True)
     spec = importlib.util.spec_from_file_location(mod_name, path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[mod_name] = mod
