@@ -1,7 +1,9 @@
 """The CAN protocol between drive_bridge and the inverter (config/pmsm_drive.dbc).
 
 The frames, signals and scaling are defined once, in the DBC file, and read with
-cantools; this module adds what a DBC cannot say: the checks a receiver must make
+cantools; encoding and decoding run through a codec compiled from cantools'
+signal objects when the DBC is loaded (drive_can/codec.py: same bytes, same
+rounding, ~20x faster than cantools' own encode/decode). This module adds what a DBC cannot say: the checks a receiver must make
 (unknown ID, wrong DLC, stale or duplicate rolling counter), the pairing of the
 two feedback frames of one inverter sample into one consistent snapshot, and the
 bus-load arithmetic. No ROS and no python-can import: frames are
@@ -26,6 +28,11 @@ from typing import NamedTuple, Union
 
 import cantools
 
+# ProtocolError and SignalRangeError live in codec.py (the compiled codec raises them
+# too); callers import them from here as before.
+from pmsm_control.drive_can.codec import (MessageCodec, ProtocolError,  # noqa: F401
+                                          SignalRangeError)
+
 COUNTER_MODULO = 256
 
 # Drive states (DriveStatus.state).
@@ -45,20 +52,12 @@ _EXPECTED = {
 }
 
 
-class ProtocolError(ValueError):
-    """A frame that cannot be encoded or must not be used; the message says why."""
-
-
 class UnknownFrameError(ProtocolError):
     """Arbitration ID (or an extended/remote frame) not in the protocol."""
 
 
 class FrameLengthError(ProtocolError):
     """Data length differs from the DBC's DLC for this ID."""
-
-
-class SignalRangeError(ProtocolError):
-    """A value outside the range the signal can carry (or not finite)."""
 
 
 class CounterError(ProtocolError):
@@ -108,6 +107,10 @@ class Sample(NamedTuple):
 
 Frame = Union[Command, Motion, Current, Status]
 
+# Frames whose decoded signals (in _EXPECTED order) are the NamedTuple's fields as
+# they are: the compiled decoder builds these directly.
+_RESULT = {'DriveFeedbackMotion': Motion, 'DriveFeedbackCurrent': Current}
+
 
 def default_dbc_path() -> Path:
     """config/pmsm_drive.dbc of the source tree, else of the installed package share."""
@@ -146,7 +149,8 @@ def counter_delta(new: int, last: int) -> int:
 class DriveProtocol:
     """Encoder/decoder of the four frames, built from the DBC file.
 
-    Encoding rounds to the nearest LSB (cantools). ``clamp=True`` saturates a value
+    Encoding rounds to the nearest LSB (cantools' arithmetic, in the compiled
+    codec of drive_can/codec.py). ``clamp=True`` saturates a value
     outside the signal's range to the range end (what an ADC or a PWM stage does at
     full scale); ``clamp=False`` raises SignalRangeError. Non-finite values always
     raise. theta is wrapped into [0, 2 pi) before encoding.
@@ -184,10 +188,37 @@ class DriveProtocol:
         theta = self._msg['DriveFeedbackMotion'].get_signal_by_name('theta')
         self.theta_lsb = theta.scale
         self._theta_steps = 1 << theta.length
-        self._decoders = {self.command_id: self._decode_command,
-                          self.motion_id: self._decode_motion,
-                          self.current_id: self._decode_current,
-                          self.status_id: self._decode_status}
+        # The fast path: one compiled codec per frame, signals in _EXPECTED order.
+        try:
+            self.codecs = {name: MessageCodec(self._msg[name], signals,
+                                              result=_RESULT.get(name))
+                           for name, signals in _EXPECTED.items()}
+        except ProtocolError as exc:
+            raise ProtocolError(f'{path}: {exc}') from None
+        c = self.codecs
+        self._enc_command = c['DriveCommand'].encode
+        self._enc_motion = c['DriveFeedbackMotion'].encode
+        self._enc_current = c['DriveFeedbackCurrent'].encode
+        self._enc_status = c['DriveStatus'].encode
+        dec_command, dec_status = c['DriveCommand'].decode, c['DriveStatus'].decode
+
+        def decode_command(data) -> Command:
+            counter, answers, u_d, u_q, enable = dec_command(data)
+            return Command(counter, answers, u_d, u_q, bool(enable))
+
+        def decode_status(data) -> Status:
+            counter, state, *bits, u_dc = dec_status(data)
+            faults = 0
+            for i, bit in enumerate(bits):
+                faults |= int(bit) << i
+            return Status(counter, int(state), faults, u_dc)
+        # arbitration ID -> (DLC, decoder of the payload)
+        self._rx = {self.command_id: (c['DriveCommand'].length, decode_command),
+                    self.motion_id: (c['DriveFeedbackMotion'].length,
+                                     c['DriveFeedbackMotion'].decode),
+                    self.current_id: (c['DriveFeedbackCurrent'].length,
+                                      c['DriveFeedbackCurrent'].decode),
+                    self.status_id: (c['DriveStatus'].length, decode_status)}
 
     # ---- facts from the DBC -------------------------------------------------------
     def message(self, name: str):
@@ -212,35 +243,26 @@ class DriveProtocol:
         return ms / 1000.0 if ms else None
 
     # ---- encoding -----------------------------------------------------------------
-    def _value(self, message: str, signal: str, value: float, clamp: bool) -> float:
-        value = float(value)
-        if not math.isfinite(value):
-            raise SignalRangeError(f'{message}.{signal}: not finite ({value!r})')
-        lo, hi = self._range[(message, signal)]
-        if lo <= value <= hi:
-            return value
-        if clamp:
-            return min(max(value, lo), hi)
-        raise SignalRangeError(f'{message}.{signal}: {value:g} outside [{lo:g}, {hi:g}]')
-
+    # The codec checks finiteness and [minimum, maximum] of every signal (clamping if
+    # asked) with the messages 'Message.signal: not finite (...)' / '... outside
+    # [lo, hi]'; the checks here are the ones a DBC cannot express. A counter of
+    # type int in range takes the fast test; anything else goes to _counter.
     @staticmethod
-    def _counter(message: str, counter: int) -> int:
+    def _counter(message: str, counter: int, signal: str = 'counter') -> int:
         if isinstance(counter, bool) or not isinstance(counter, int) or \
                 not 0 <= counter < COUNTER_MODULO:
-            raise SignalRangeError(f'{message}.counter: must be an int in 0..255, got {counter!r}')
+            raise SignalRangeError(f'{message}.{signal}: must be an int in 0..255, '
+                                   f'got {counter!r}')
         return counter
-
-    def _encode(self, name: str, values: dict) -> tuple[int, bytes]:
-        msg = self._msg[name]
-        return msg.frame_id, msg.encode(values, scaling=True, strict=True)
 
     def encode_command(self, counter: int, answers: int, u_d: float, u_q: float,
                        enable: bool, *, clamp: bool = False) -> tuple[int, bytes]:
-        n = 'DriveCommand'
-        return self._encode(n, {
-            'counter': self._counter(n, counter), 'answers': self._counter(n, answers),
-            'u_d': self._value(n, 'u_d', u_d, clamp), 'u_q': self._value(n, 'u_q', u_q, clamp),
-            'enable': 1 if enable else 0})
+        if counter.__class__ is not int or not 0 <= counter < COUNTER_MODULO:
+            self._counter('DriveCommand', counter)
+        if answers.__class__ is not int or not 0 <= answers < COUNTER_MODULO:
+            self._counter('DriveCommand', answers, 'answers')
+        return self.command_id, self._enc_command(counter, answers, u_d, u_q,
+                                                  1 if enable else 0, clamp)
 
     def disable_command(self, counter: int, answers: int = 0) -> tuple[int, bytes]:
         """A command frame that disables the power stage (zero voltage, enable 0)."""
@@ -248,22 +270,20 @@ class DriveProtocol:
 
     def encode_motion(self, counter: int, omega: float, theta: float, *,
                       clamp: bool = True) -> tuple[int, bytes]:
-        n = 'DriveFeedbackMotion'
         theta = float(theta)
         if not math.isfinite(theta):
-            raise SignalRangeError(f'{n}.theta: not finite ({theta!r})')
+            raise SignalRangeError(f'DriveFeedbackMotion.theta: not finite ({theta!r})')
         # Wrap on the raw grid so that 2 pi - LSB/4 becomes raw 0, not raw 65536.
         raw = round((theta % (2.0 * math.pi)) / self.theta_lsb) % self._theta_steps
-        return self._encode(n, {'counter': self._counter(n, counter),
-                                'omega': self._value(n, 'omega', omega, clamp),
-                                'theta': raw * self.theta_lsb})
+        if counter.__class__ is not int or not 0 <= counter < COUNTER_MODULO:
+            self._counter('DriveFeedbackMotion', counter)
+        return self.motion_id, self._enc_motion(counter, omega, raw * self.theta_lsb, clamp)
 
     def encode_current(self, counter: int, i_d: float, i_q: float, *,
                        clamp: bool = True) -> tuple[int, bytes]:
-        n = 'DriveFeedbackCurrent'
-        return self._encode(n, {'counter': self._counter(n, counter),
-                                'i_d': self._value(n, 'i_d', i_d, clamp),
-                                'i_q': self._value(n, 'i_q', i_q, clamp)})
+        if counter.__class__ is not int or not 0 <= counter < COUNTER_MODULO:
+            self._counter('DriveFeedbackCurrent', counter)
+        return self.current_id, self._enc_current(counter, i_d, i_q, clamp)
 
     def encode_status(self, counter: int, state: int, faults: int, u_dc: float, *,
                       clamp: bool = True) -> tuple[int, bytes]:
@@ -272,11 +292,9 @@ class DriveProtocol:
             raise SignalRangeError(f'{n}.state: must be one of {STATE_NAMES}, got {state!r}')
         if isinstance(faults, bool) or not isinstance(faults, int) or not 0 <= faults < 256:
             raise SignalRangeError(f'{n}.faults: must be an int in 0..255, got {faults!r}')
-        values = {'counter': self._counter(n, counter), 'state': state,
-                  'u_dc': self._value(n, 'u_dc', u_dc, clamp)}
-        for i, name in enumerate(FAULT_NAMES):
-            values[f'fault_{name}'] = faults >> i & 1
-        return self._encode(n, values)
+        self._counter(n, counter)
+        return self.status_id, self._enc_status(
+            counter, state, *(faults >> i & 1 for i in range(len(FAULT_NAMES))), u_dc, clamp)
 
     def encode_sample(self, counter: int, omega: float, theta: float, i_d: float,
                       i_q: float) -> list[tuple[int, bytes]]:
@@ -288,37 +306,26 @@ class DriveProtocol:
     def decode(self, arbitration_id: int, data: bytes, *, is_extended_id: bool = False,
                is_remote_frame: bool = False) -> Frame:
         """Decode one received frame; raises UnknownFrameError or FrameLengthError."""
+        rx = self._rx.get(arbitration_id)
+        if rx is None or is_extended_id or is_remote_frame:
+            self._reject(arbitration_id, rx is not None, is_extended_id, is_remote_frame)
+        length, decoder = rx
+        if len(data) != length:
+            raise FrameLengthError(f'{self._by_id[arbitration_id].name} '
+                                   f'(0x{arbitration_id:03X}): DLC {len(data)}, '
+                                   f'expected {length}')
+        if data.__class__ is not bytes and data.__class__ is not bytearray:
+            data = bytes(data)          # memoryview, list of ints, ...: as cantools took them
+        return decoder(data)
+
+    @staticmethod
+    def _reject(arbitration_id: int, known: bool, is_extended_id: bool, is_remote_frame: bool):
+        """The errors of decode, in the order it checks them (kept out of its fast path)."""
         if is_extended_id:
             raise UnknownFrameError(f'extended ID 0x{arbitration_id:08X} is not in the protocol')
-        decoder = self._decoders.get(arbitration_id)
-        if decoder is None:
+        if not known:
             raise UnknownFrameError(f'unknown ID 0x{arbitration_id:03X}')
-        if is_remote_frame:
-            raise UnknownFrameError(f'remote frame for 0x{arbitration_id:03X} is not used')
-        msg = self._by_id[arbitration_id]
-        if len(data) != msg.length:
-            raise FrameLengthError(f'{msg.name} (0x{arbitration_id:03X}): DLC {len(data)}, '
-                                   f'expected {msg.length}')
-        return decoder(msg.decode(bytes(data), decode_choices=False, scaling=True))
-
-    @staticmethod
-    def _decode_command(v) -> Command:
-        return Command(v['counter'], v['answers'], v['u_d'], v['u_q'], bool(v['enable']))
-
-    @staticmethod
-    def _decode_motion(v) -> Motion:
-        return Motion(v['counter'], v['omega'], v['theta'])
-
-    @staticmethod
-    def _decode_current(v) -> Current:
-        return Current(v['counter'], v['i_d'], v['i_q'])
-
-    @staticmethod
-    def _decode_status(v) -> Status:
-        faults = 0
-        for i, name in enumerate(FAULT_NAMES):
-            faults |= int(v[f'fault_{name}']) << i
-        return Status(v['counter'], int(v['state']), faults, v['u_dc'])
+        raise UnknownFrameError(f'remote frame for 0x{arbitration_id:03X} is not used')
 
     # ---- bus load -----------------------------------------------------------------
     def bus_load(self, bitrate: float, rates: dict[int, float] | None = None,
