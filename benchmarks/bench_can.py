@@ -3,17 +3,23 @@
 
 1. Bus load at the DBC's default rates (1 kHz command and feedback, 100 Hz status)
    and 1 Mbit/s, computed from the DBC (worst-case and no bit stuffing).
-2. Encode/decode cost per frame: drive_can.protocol (cantools, with the range,
-   DLC and ID checks) beside a hand-written ``struct`` codec of the same byte
-   layout (baseline; the bytes are checked to be identical).
+2. Encode/decode cost per frame: drive_can.protocol (the codec compiled from the
+   DBC, drive_can/codec.py, with the range, DLC and ID checks), the compiled codec
+   alone, the former cantools implementation (benchmarks/cantools_protocol.py,
+   same checks; baseline) and a hand-written ``struct`` codec of the same byte
+   layout where one exists (baseline, no checks). The bytes are checked to be
+   identical.
 3. Frames/s through the python-can-remote server (one sender, one receiver, two
    processes' worth of sockets) beside python-can's in-process ``virtual`` bus.
 4. Loop latency at 1 kHz, measured where it matters, at the inverter: feedback
    frame sent -> the DriveCommand frame answering it received, through the
    installed drive_bridge and (a) test/echo_controller.py, a minimal responder
    (baseline), (b) the package's speed_controller. p50/p99/max over N samples,
-   and samples never answered within 50 ms. The machine's load average is
-   printed: on a shared machine these tails mostly measure the neighbours.
+   samples never answered within 50 ms, and the CPU of each process. The echo
+   case runs twice at 1 kHz: with the installed drive_bridge and with the same
+   bridge on the former cantools codec (benchmarks/cantools_protocol.py; baseline
+   for the bridge CPU). The machine's load average is printed: on a shared
+   machine these tails mostly measure the neighbours.
 
 usage: bench_can.py [--seconds S] [--skip-loop]
 Run under tools/run-local (ROS on loopback, colcon install sourced).
@@ -28,6 +34,7 @@ except ImportError:
     _sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))
 
 import argparse
+import math
 import os
 import random
 import signal
@@ -46,9 +53,13 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / 'test'))
 from can_helpers import CanServer  # noqa: E402
 
+sys.path.insert(0, str(REPO / 'benchmarks'))
+from cantools_protocol import CantoolsProtocol  # noqa: E402
+
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 101)))
 proto = DriveProtocol()
+legacy = CantoolsProtocol()
 
 
 def bus_load() -> None:
@@ -68,37 +79,87 @@ def bus_load() -> None:
     print(f'   baseline, every frame DLC 8: {eight / 1e6 * 100:.1f} % worst case')
 
 
-def per_call(fn, n: int) -> float:
-    t0 = time.perf_counter()
-    for _ in range(n):
-        fn()
-    return (time.perf_counter() - t0) / n * 1e6
+def per_call(fn, n: int, rounds: int = 5) -> float:
+    """us per call: the best of ``rounds`` rounds of n/rounds calls (neighbours' noise)."""
+    best = math.inf
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(n // rounds):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / (n // rounds))
+    return best * 1e6
 
 
 def codec_cost(n: int = 20000) -> None:
-    print(f'\n2. encode/decode cost per frame [us], {n} calls each')
+    print(f'\n2. encode/decode cost per frame [us], best of 5 rounds of {n // 5} calls')
     cmd = struct.Struct('<BBhhB')        # DriveCommand: counter, answers, u_d, u_q, enable
     cur = struct.Struct('<Bhh')          # DriveFeedbackCurrent: counter, i_d, i_q
-    _, data_c = proto.encode_command(7, 6, 12.34, -56.78, True)
-    assert data_c == cmd.pack(7, 6, 1234, -5678, 1), 'DBC layout differs from the struct'
-    _, data_i = proto.encode_current(9, 1.234, -5.678)
-    assert data_i == cur.pack(9, 1234, -5678)
+    sts = struct.Struct('<BBBH')         # DriveStatus: counter, state, fault bits, u_dc
+    args = {'command': (7, 6, 12.34, -56.78, True), 'motion': (9, 123.4567, 1.2345),
+            'current': (9, 1.234, -5.678), 'status': (9, ENABLED, 0b101, 311.0),
+            'sample': (9, 123.4567, 1.2345, 1.234, -5.678)}
+    frames = {}
+    for kind, a in args.items():
+        frames[kind] = getattr(proto, f'encode_{kind}')(*a)
+        assert frames[kind] == getattr(legacy, f'encode_{kind}')(*a), f'{kind}: bytes differ'
+    data = {kind: f[1] for kind, f in frames.items() if kind != 'sample'}
+    assert data['command'] == cmd.pack(7, 6, 1234, -5678, 1), 'DBC layout differs from struct'
+    assert data['current'] == cur.pack(9, 1234, -5678)
+    assert data['status'] == sts.pack(9, ENABLED, 0b101, 31100)
+    for i, d in [frames[k] for k in ('command', 'motion', 'current', 'status')]:
+        assert proto.decode(i, d) == legacy.decode(i, d), f'0x{i:03X}: values differ'
+    c = {name[5:] if name.startswith('Drive') else name: codec
+         for name, codec in proto.codecs.items()}
+
+    def both(p):                          # what the bridge decodes per sample
+        return lambda: [p.decode(i, d) for i, d in frames['sample']]
+    # operation, protocol.py, compiled codec alone, former cantools protocol.py, struct
     rows = [
         ('DriveCommand encode', lambda: proto.encode_command(7, 6, 12.34, -56.78, True),
+         lambda: c['Command'].encode(7, 6, 12.34, -56.78, 1),
+         lambda: legacy.encode_command(7, 6, 12.34, -56.78, True),
          lambda: cmd.pack(7, 6, round(12.34 / 0.01), round(-56.78 / 0.01), 1)),
-        ('DriveCommand decode', lambda: proto.decode(0x110, data_c),
-         lambda: cmd.unpack(data_c)),
+        ('DriveCommand decode', lambda: proto.decode(0x110, data['command']),
+         lambda: c['Command'].decode(data['command']),
+         lambda: legacy.decode(0x110, data['command']), lambda: cmd.unpack(data['command'])),
+        ('DriveFeedbackMotion encode', lambda: proto.encode_motion(9, 123.4567, 1.2345),
+         lambda: c['FeedbackMotion'].encode(9, 123.4567, 1.2345),
+         lambda: legacy.encode_motion(9, 123.4567, 1.2345), None),
+        ('DriveFeedbackMotion decode', lambda: proto.decode(0x120, data['motion']),
+         lambda: c['FeedbackMotion'].decode(data['motion']),
+         lambda: legacy.decode(0x120, data['motion']), None),
         ('DriveFeedbackCurrent encode', lambda: proto.encode_current(9, 1.234, -5.678),
+         lambda: c['FeedbackCurrent'].encode(9, 1.234, -5.678),
+         lambda: legacy.encode_current(9, 1.234, -5.678),
          lambda: cur.pack(9, round(1.234 / 0.001), round(-5.678 / 0.001))),
-        ('DriveFeedbackCurrent decode', lambda: proto.decode(0x121, data_i),
-         lambda: cur.unpack(data_i)),
-        ('to python-can Message', lambda: canbus.to_message((0x110, data_c)), lambda: None),
+        ('DriveFeedbackCurrent decode', lambda: proto.decode(0x121, data['current']),
+         lambda: c['FeedbackCurrent'].decode(data['current']),
+         lambda: legacy.decode(0x121, data['current']), lambda: cur.unpack(data['current'])),
+        ('DriveStatus encode', lambda: proto.encode_status(9, ENABLED, 0b101, 311.0),
+         lambda: c['Status'].encode(9, ENABLED, 1, 0, 1, 0, 0, 0, 0, 0, 311.0),
+         lambda: legacy.encode_status(9, ENABLED, 0b101, 311.0),
+         lambda: sts.pack(9, ENABLED, 0b101, round(311.0 / 0.01))),
+        ('DriveStatus decode', lambda: proto.decode(0x130, data['status']),
+         lambda: c['Status'].decode(data['status']),
+         lambda: legacy.decode(0x130, data['status']), lambda: sts.unpack(data['status'])),
+        ('both feedback frames encode', lambda: proto.encode_sample(*args['sample']), None,
+         lambda: legacy.encode_sample(*args['sample']), None),
+        ('both feedback frames decode', both(proto), None, both(legacy), None),
+        ('to python-can Message', lambda: canbus.to_message(frames['command']),
+         None, None, None),
     ]
-    print(f'   {"operation":30s} {"protocol.py":>11s} {"struct":>8s} {"ratio":>6s}')
-    for name, ours, base in rows:
-        a, b = per_call(ours, n), per_call(base, n)
-        print(f'   {name:30s} {a:11.2f} {b:8.2f} {a / b:6.1f}x')
-    print('   (protocol.py checks ID, DLC, ranges and finiteness; struct checks nothing)')
+    print(f'   {"operation":28s} {"protocol.py":>11s} {"codec":>6s} {"cantools":>8s} '
+          f'{"struct":>7s} {"cantools/protocol.py":>20s}')
+    for name, ours, codec, former, base in rows:
+        a = per_call(ours, n)
+        t = {w: per_call(f, n) if f else None for f, w in ((codec, 6), (former, 8), (base, 7))}
+        cols = [f'{v:{w}.2f}' if v else f'{"-":>{w}s}' for w, v in t.items()]
+        ratio = f'{t[8] / a:19.1f}x' if former else ''
+        print(f'   {name:28s} {a:11.2f} {" ".join(cols)} {ratio}')
+    print('   (protocol.py: the codec compiled from the DBC with every check (ID, DLC, range,\n'
+          '    finiteness) and NamedTuples; codec: the compiled codec alone, tuples; cantools:\n'
+          '    the former protocol.py, same checks, same bytes; struct: a hand-written layout\n'
+          '    that checks nothing, none for Motion\'s 24-bit speed field)')
 
 
 def throughput(n: int = 5000) -> None:
@@ -179,7 +240,8 @@ def installed(name: str) -> Path:
     return base / 'pmsm_control' / 'lib' / 'pmsm_control' / name
 
 
-def loop_latency(which: str, seconds: float, log_dir: Path, rate: float = 1000.0) -> None:
+def loop_latency(which: str, seconds: float, log_dir: Path, rate: float = 1000.0,
+                 cantools_bridge: bool = False) -> None:
     srv = CanServer().start()
     procs = []
     diag = diagnostics()
@@ -191,8 +253,10 @@ def loop_latency(which: str, seconds: float, log_dir: Path, rate: float = 1000.0
                                       start_new_session=True))
 
     try:
-        start([str(installed('drive_bridge')), '--ros-args', '-p', 'interface:=remote',
-               '-p', f'channel:={srv.url}', '-p', 'command_timeout:=0.05'], 'drive_bridge')
+        bridge = ([sys.executable, str(REPO / 'benchmarks' / 'cantools_protocol.py')]
+                  if cantools_bridge else [str(installed('drive_bridge'))])
+        start(bridge + ['--ros-args', '-p', 'interface:=remote', '-p', f'channel:={srv.url}',
+                        '-p', 'command_timeout:=0.05'], 'drive_bridge')
         if which == 'speed_controller':
             start([str(installed('speed_controller'))], 'speed_controller')
         else:
@@ -257,7 +321,7 @@ def loop_latency(which: str, seconds: float, log_dir: Path, rate: float = 1000.0
         stop.set()
         ls = sorted(lat)
         p = (lambda q: ls[min(len(ls) - 1, int(q * len(ls)))] * 1e3)
-        label = f'{which} {rate:g} Hz'
+        label = f'{which} {rate:g} Hz' + (', cantools bridge' if cantools_bridge else '')
         print(f'   {label:34s} {p(0.5):7.3f} {p(0.99):7.3f} {ls[-1] * 1e3:8.3f}   '
               f'{n - len(ls):5d} of {n}')
         d = diag.get('drive_bridge: CAN drive link', {})
@@ -297,6 +361,7 @@ def main() -> int:
     print(f'   {"controller":34s} {"p50":>7s} {"p99":>7s} {"max":>8s}   unanswered')
     with tempfile.TemporaryDirectory(prefix='bench_can_') as tmp:
         loop_latency('echo_controller (baseline)', args.seconds, Path(tmp))
+        loop_latency('echo_controller', args.seconds, Path(tmp), cantools_bridge=True)
         loop_latency('speed_controller', args.seconds, Path(tmp))
         if args.low_rate:
             loop_latency('echo_controller (baseline)', args.seconds, Path(tmp), args.low_rate)

@@ -75,6 +75,9 @@ class DriveLink:
                                     check_exists=False)   # a missing interface: retried
         self.config = config
         self.proto = protocol
+        # Looked up once, not per command (the DBC does not change under a link).
+        self._u_range = (protocol.signal_range('DriveCommand', 'u_d'),
+                         protocol.signal_range('DriveCommand', 'u_q'))
         self._on_sample = on_sample
         self._on_change = on_change
         self._clock = clock
@@ -176,10 +179,12 @@ class DriveLink:
         if reason is None and not (math.isfinite(u_d) and math.isfinite(u_q)):
             reason = f'voltage not finite (u_d={u_d!r}, u_q={u_q!r})'
         if reason is None:
-            lo, hi = self.proto.signal_range('DriveCommand', 'u_d')
-            if not (lo <= u_d <= hi and lo <= u_q <= hi):
+            (d_lo, d_hi), (q_lo, q_hi) = self._u_range
+            if not (d_lo <= u_d <= d_hi and q_lo <= u_q <= q_hi):
                 self.counters['commands_saturated'] += 1
-            answers = self._rx[int(seq) % _RING][1]
+            k = int(seq)
+            rx = self._rx[k % _RING]       # (seq, inverter counter, reception time)
+            answers = rx[1]
             try:
                 sent = self._send(lambda k: self.proto.encode_command(
                     k, answers, u_d, u_q, enable, clamp=True))
@@ -193,12 +198,12 @@ class DriveLink:
             return reason
         now = self._clock()
         self.counters['commands'] += 1
-        self._last_seq_sent = int(seq)
+        self._last_seq_sent = k
         self._last_command = now
         if self.command_timed_out:
             self.command_timed_out = False
             self._notify()
-        self.latencies.append(now - self._rx[int(seq) % _RING][2])
+        self.latencies.append(now - rx[2])
         return None
 
     def _check_command(self, seq: float) -> str | None:

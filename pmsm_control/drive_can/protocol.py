@@ -207,11 +207,11 @@ class DriveProtocol:
             return Command(counter, answers, u_d, u_q, bool(enable))
 
         def decode_status(data) -> Status:
-            counter, state, *bits, u_dc = dec_status(data)
+            counter, state, *bits, u_dc = dec_status(data)   # ints: identity signals
             faults = 0
             for i, bit in enumerate(bits):
-                faults |= int(bit) << i
-            return Status(counter, int(state), faults, u_dc)
+                faults |= bit << i
+            return Status(counter, state, faults, u_dc)
         # arbitration ID -> (DLC, decoder of the payload)
         self._rx = {self.command_id: (c['DriveCommand'].length, decode_command),
                     self.motion_id: (c['DriveFeedbackMotion'].length,
