@@ -25,10 +25,12 @@ def piecewise(breakpoints, t):
 
 
 def run_loop(controller, T, speed_ref, load, tau=0.03, plant_motor=None, limits=None,
-             x0=None, warm_start=True):
+             x0=None, warm_start=True, delay=0):
     """Run ``controller`` on the plant for T s; returns a dict of arrays (SI).
 
     speed_ref, load: breakpoints [[t, rad/s]], [[t, N m]]; x0: initial plant state.
+    delay=1: the command of sample k acts over [t_k+1, t_k+2) (a real drive; over
+    the first period the plant gets the command the controller assumed in flight).
     """
     Ts = controller.Ts
     plant = PMSM(plant_motor or controller.motor, limits or controller.limits)
@@ -39,6 +41,7 @@ def run_loop(controller, T, speed_ref, load, tau=0.03, plant_motor=None, limits=
     shaper.reset(meas.omega if warm_start else 0.0)
     controller.reset(meas if warm_start else None)
     n = int(round(T / Ts))
+    held = controller.held
     cols = ('t', 'w', 'speed', 'i_d', 'i_q', 'u_d', 'u_q', 'd1_hat', 'load', 'u_d_cmd', 'u_q_cmd')
     out = np.zeros((n, len(cols)))
     for k in range(n):
@@ -47,6 +50,8 @@ def run_loop(controller, T, speed_ref, load, tau=0.03, plant_motor=None, limits=
         ref = shaper.step(piecewise(speed_ref, t))
         meas = plant.measure()
         u = controller.step(meas, ref)
+        if delay:
+            u, held = held, u
         u_d, u_q = plant.step(u.u_d, u.u_q, T_L, Ts)
         out[k] = (t, ref.w, meas.omega, meas.i_d, meas.i_q, u_d, u_q, controller.d1_hat, T_L,
                   u.u_d, u.u_q)

@@ -124,3 +124,34 @@ def test_restart_takes_queued_law_and_starts_at_the_measurement():
     assert law.offset == (0.0, 0.0)
     law.step(meas, R)
     assert law.reference.w == pytest.approx(42.0)     # shaped reference starts at omega
+
+
+def test_live_switch_of_delay_compensation_on_a_delayed_drive():
+    """1 ms drive with one period of delay, 1 ms gains: switching the predictor on live is
+    an ordinary same-class hand-over (no bump), and the loop then holds the setpoint.
+
+    Uncompensated, the delayed loop sits in a limit cycle (u_q std ~47 V, speed ~1 rad/s
+    low); with the predictor the command settles (std ~0.05 V) on the setpoint.
+    """
+    Ts = 1e-3
+    base = {'control_period': Ts, 'bntsmc.k2': 800.0, 'bntsmc.k4': 900.0}
+    c = build_config(base)
+    law = BumplessLaw(c.make_controller(), c.make_shaper(), 0.02)
+    plant = PMSM()
+    law.restart(plant.measure())
+    held = law.controller.held
+    us = []
+    for k in range(1600):
+        if k == 800:
+            c = build_config({**base, 'delay_compensation': True})
+            law.replace(c.make_controller(), c.make_shaper(), 0.02)
+        u = law.step(plant.measure(), R)
+        assert law.controller.held == u          # the predictor knows what was sent
+        plant.step(held.u_d, held.u_q, LOAD, Ts)  # one period late, like a real inverter
+        held = u
+        us.append(u.u_q)
+    assert law.controller.delay_compensation is True
+    du = np.abs(np.diff(us))
+    assert du[799] <= 1.05 * du[700:799].max()   # the switch moves u_q no more than before
+    assert abs(plant.omega - R) < 0.2
+    assert np.std(us[1500:]) < 0.5 * np.std(us[700:800])

@@ -53,6 +53,8 @@ BAD_SCENARIOS = [
      'scenarios.short_step.control_period'),
     ('unknown plant parameter', lambda d: _first(d).update(plant={'flux': 1.3}),
      'scenarios.short_step.plant.flux'),
+    ('computation delay not 0 or 1', lambda d: _first(d).update(computation_delay=2),
+     'scenarios.short_step.computation_delay'),
 ]
 BAD_GAINS = [
     ('p not odd', {'bntsmc': {'p1': 6}}, 'bntsmc.p1'),
@@ -96,6 +98,26 @@ def test_bad_options_in_process(tmp_path, capsys, args, key):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith('error: ') and key in err[0]
+
+
+def test_delay_compensation_option_in_process(tmp_path, capsys):
+    """A delayed 1 ms drive: lost without the predictor, held with --delay-compensation."""
+    from pmsm_control.experiments import cli
+    scen = write(tmp_path / 's.yaml', {'scenarios': [
+        {'name': 'late', 'duration': 0.6, 'control_period': 1e-3, 'computation_delay': 1,
+         'speed_ref': [[0.0, 62.831853]], 'load_torque': [[0.0, 0.5]]}]})
+    docs = {}
+    for extra in ([], ['--delay-compensation']):
+        out = tmp_path / f'r{len(extra)}.json'
+        assert cli.main(['--scenarios', str(scen), '--controllers', 'bntsmc_ftdo',
+                         '--json', str(out), *extra]) == 0
+        docs[bool(extra)] = json.loads(out.read_text())
+    capsys.readouterr()
+    for comp, doc in docs.items():
+        assert doc['settings']['delay_compensation'] is comp
+        assert doc['runs'][0]['computation_delay'] == 1
+    assert docs[False]['runs'][0]['metrics']['response_time_s'] is None
+    assert 0.2 < docs[True]['runs'][0]['metrics']['response_time_s'] < 0.35
 
 
 def test_short_run_writes_json_csv_png(tmp_path):

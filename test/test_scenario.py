@@ -100,7 +100,21 @@ BAD = [
     ('unknown section', lambda d: d.update(extra=1), 'extra', 'unknown section'),
     ('duplicate', lambda d: d['scenarios'].append(copy.deepcopy(d['scenarios'][0])),
      'scenarios[1].name', 'duplicate'),
+    ('delay of 2 periods', _sc(computation_delay=2), 'scenarios.short.computation_delay', '0 or 1'),
+    ('delay as bool', _sc(computation_delay=True), 'scenarios.short.computation_delay', '0 or 1'),
+    ('delay as float', _sc(computation_delay=1.0), 'scenarios.short.computation_delay', '0 or 1'),
+    ('negative delay', _sc(computation_delay=-1), 'scenarios.short.computation_delay', '0 or 1'),
+    ('bad default delay', lambda d: d['defaults'].update(computation_delay='one'),
+     'defaults.computation_delay', '0 or 1'),
 ]
+
+
+def test_computation_delay_default_override_and_default_zero():
+    assert parse_scenarios(GOOD)[0].computation_delay == 0
+    data = _edit(lambda d: d['defaults'].update(computation_delay=1))
+    assert parse_scenarios(data)[0].computation_delay == 1
+    data['scenarios'][0]['computation_delay'] = 0
+    assert parse_scenarios(data)[0].computation_delay == 0
 
 
 @pytest.mark.parametrize('what,change,key,reason', BAD, ids=[b[0] for b in BAD])

@@ -33,7 +33,7 @@ LOAD = 0.5   # N m, the paper's start load
 #: seq continues across the tests: they all talk to the same node process
 SEQ = itertools.count()
 DEFAULTS = dict(controller='bntsmc_ftdo', bntsmc__p1=7, bntsmc__q1=5, bntsmc__k2=1200.0, motor__Phi=0.32,
-                state_timeout=1.0)
+                state_timeout=1.0, delay_compensation=False)
 
 
 @pytest.fixture(scope='module')
@@ -250,6 +250,24 @@ def test_stale_state_gives_zero_command_enable_0_and_recovers(controller, drive)
     assert abs(drive.plant.omega - 40.0) < 0.5
     diag = drive.wait_diag(lambda d: d['state'] == 'running', 'recovery')
     assert delta(drive.counters(diag), before)['stale_faults'] == 1
+
+
+def test_delay_compensation_switches_live(controller, drive):
+    """The predictor goes on and off through the bumpless path; a non-bool is refused."""
+    drive.fresh_start()
+    assert drive.get('delay_compensation') is False
+    (res,) = drive.set(delay_compensation=1)            # the descriptor's type check
+    assert not res.successful and 'BOOL' in res.reason
+    assert drive.set(delay_compensation=True)[0].successful
+    drive.run(2)
+    diag = drive.wait_diag(lambda d: d['pending_change'] == 'False', 'the change applied')
+    assert diag['delay_compensation'] == 'True'
+    drive.run(50)             # the lockstep drive has no delay: stay short, then back off
+    assert all(math.isfinite(c.u_q) for c in drive.commands[-50:])
+    drive.set(**DEFAULTS)
+    drive.run(2)
+    assert drive.wait_diag(lambda d: d['pending_change'] == 'False',
+                           'back off')['delay_compensation'] == 'False'
 
 
 def test_parameters_set_and_rejected_with_reasons(controller, drive):

@@ -16,6 +16,14 @@ model, limits, Ts) built by ``pack``. ``d1_hat`` is the controller's estimate of
 the lumped disturbance d1 = -T_L/J - B omega/J [rad/s^2] (NaN for controllers
 without an observer). The same kernel serves the ROS node (one call per sample)
 and the offline simulator (compiled into its loop), so both run the same law.
+
+Computation delay (control/delay.py): a controller built with
+``delay_compensation=True`` runs the one-step predictor before its kernel, so the
+law sees the state predicted for t_{k+1} (where its command will start acting on a
+drive that applies commands one period late) instead of the sample at t_k. For
+that the controller keeps ``held``, the command applied over the present period
+(its own last output, or what ``hold`` was told was actually sent), and the last
+d1_hat. Off (the default), ``step`` runs the kernel exactly as before.
 """
 from __future__ import annotations
 
@@ -24,6 +32,8 @@ from typing import Any, Callable, ClassVar, Mapping, NamedTuple
 
 import numpy as np
 
+from pmsm_control.config_errors import ConfigError
+from pmsm_control.control import delay
 from pmsm_control.model.params import DriveLimits, MotorParams
 
 
@@ -60,7 +70,8 @@ class Controller:
 
     Subclasses set ``name``, ``sections``, ``state_size``, ``kernel`` and implement
     ``pack`` (build ``p``) and, where the state is not all zeros at rest,
-    ``initial_state``.
+    ``initial_state``. ``delay_compensation`` (bool) switches the one-step
+    predictor of control/delay.py on for every law alike.
     """
 
     name: ClassVar[str] = ''
@@ -69,7 +80,10 @@ class Controller:
     kernel: ClassVar[Callable[..., tuple[float, float, float]]]
 
     def __init__(self, gains: Mapping[str, Any] | None, motor: MotorParams,
-                 limits: DriveLimits, Ts: float):
+                 limits: DriveLimits, Ts: float, delay_compensation: bool = False):
+        if not isinstance(delay_compensation, bool):
+            raise ConfigError('delay_compensation',
+                              f'must be true or false, got {delay_compensation!r}')
         if not (isinstance(Ts, (int, float)) and math.isfinite(Ts) and Ts > 0):
             raise ValueError(f'control period Ts must be > 0, got {Ts!r}')
         gains = dict(gains or {})
@@ -83,6 +97,11 @@ class Controller:
         self.p = np.asarray(self.pack(gains, motor, limits, self.Ts), dtype=np.float64)
         self.x = np.zeros(self.state_size, dtype=np.float64)
         self.d1_hat = math.nan
+        self.delay_compensation = delay_compensation
+        self.pd = delay.pack_predictor(motor, self.Ts)   # the predictor's nominal model
+        self.xd = delay.initial_state()                  # and its state
+        self.held = Voltage(0.0, 0.0)   # command applied over the present period [V]
+        self.d1_prior = math.nan        # d1 the next prediction uses [rad/s^2]
         self.reset()
 
     # -- to implement -------------------------------------------------------
@@ -96,12 +115,39 @@ class Controller:
 
     # -- the interface ------------------------------------------------------
     def reset(self, meas: Measurement | None = None) -> None:
-        """Forget all history; optionally start from the measured state."""
+        """Forget all history; optionally start from the measured state.
+
+        For the predictor, the command in flight is unknown after a (re)start: it is
+        taken as zero at rest (power-on) and, from a measurement, as the voltage that
+        holds the measured currents with d1 balancing the torque (x1' = 0), so the
+        measured state predicts itself and a warm start adds no kick.
+        """
         self.x[:] = self.initial_state(meas)
         self.d1_hat = math.nan
+        self.held = Voltage(0.0, 0.0)
+        self.d1_prior = math.nan
+        self.xd[:] = delay.initial_state()
+        if meas is not None and all(map(math.isfinite, meas)):
+            m = self.motor
+            self.held = Voltage(*delay.holding_voltage(m, meas.i_d, meas.i_q, meas.omega))
+            self.d1_prior = -m.n_p * m.Phi * meas.i_q / m.J
 
     def step(self, meas: Measurement, ref: Reference) -> Voltage:
         """One control period: measurement and reference in, voltage out."""
-        u_d, u_q, self.d1_hat = type(self).kernel(
-            self.x, self.p, meas.i_d, meas.i_q, meas.omega, ref.w, ref.dw, ref.ddw)
-        return Voltage(u_d, u_q)
+        if self.delay_compensation:
+            h = self.held
+            i_d, i_q, omega, w, dw, ddw = delay.predict(
+                self.xd, self.pd, meas.i_d, meas.i_q, meas.omega, ref.w, ref.dw, ref.ddw,
+                h.u_d, h.u_q, self.d1_prior)
+            u_d, u_q, self.d1_hat = type(self).kernel(self.x, self.p, i_d, i_q, omega, w, dw, ddw)
+        else:
+            u_d, u_q, self.d1_hat = type(self).kernel(
+                self.x, self.p, meas.i_d, meas.i_q, meas.omega, ref.w, ref.dw, ref.ddw)
+        self.d1_prior = self.d1_hat
+        self.held = u = Voltage(u_d, u_q)
+        return u
+
+    def hold(self, u: Voltage) -> None:
+        """The command actually sent for the coming period, where it differs from
+        ``step``'s output (a bumpless-transfer offset added to it)."""
+        self.held = Voltage(float(u.u_d), float(u.u_q))

@@ -20,6 +20,13 @@ jump. Two mechanisms, applied together:
    new loop as a decaying input disturbance, which its observer/integrators reject.
    The sum is limited to the voltage circle |u| <= V_dc/sqrt(3) like every kernel.
 
+Computation-delay predictor (control/delay.py, ``delay_compensation``): it needs the
+command actually in flight, so every command this class puts out (offset included)
+is told to the running controller (``Controller.hold``), and a hand-over carries the
+command in flight, the last d1_hat and the predictor's model-error estimate to the
+new controller whatever its class: they describe the drive, not the law. Switching
+``delay_compensation`` itself is an ordinary hand-over (same class, same state).
+
 Restart after a fault (stale state, enable off): nothing continuous to hand over
 from; the controller restarts from the measured state and the shaper at the measured
 speed, so the new reference starts where the rotor is and there is no kick.
@@ -52,12 +59,20 @@ def transfer_shaper(old: ReferenceShaper, new: ReferenceShaper) -> None:
 
 
 def transfer_state(old: Controller, new: Controller, meas: Measurement) -> None:
-    """Start ``new`` from ``old``'s state where the states mean the same, else from meas."""
+    """Start ``new`` from ``old``'s state where the states mean the same, else from meas.
+
+    The predictor's inputs (command in flight, model-error estimate) always carry over;
+    its d1 prior too where old has an estimate.
+    """
     if type(new) is type(old) and new.x.shape == old.x.shape:
         new.x[:] = old.x
         new.d1_hat = old.d1_hat
     else:
         new.reset(meas)
+    new.held = old.held
+    new.xd[:] = old.xd
+    if math.isfinite(old.d1_prior):
+        new.d1_prior = old.d1_prior
 
 
 def limit_circle(u_d: float, u_q: float, u_max: float) -> Voltage:
@@ -122,6 +137,7 @@ class BumplessLaw:
         if d.u_d == 0.0 and d.u_q == 0.0:
             return u
         out = limit_circle(u.u_d + d.u_d, u.u_q + d.u_q, self.controller.limits.u_max)
+        self.controller.hold(out)
         self._decay_offset()
         return out
 
@@ -152,5 +168,6 @@ class BumplessLaw:
         self.offset = Voltage(u_old.u_d - u_new.u_d, u_old.u_q - u_new.u_q)
         out = limit_circle(u_new.u_d + self.offset.u_d, u_new.u_q + self.offset.u_q,
                            new_c.limits.u_max)
+        new_c.hold(out)
         self._decay_offset()
         return out

@@ -101,8 +101,12 @@ def controller_class(name: Any) -> type:
 
 
 def make_controller(name: str, gains_by_section: Mapping[str, Any] | None,
-                    motor: MotorParams, limits: DriveLimits, Ts: float):
+                    motor: MotorParams, limits: DriveLimits, Ts: float,
+                    delay_compensation: bool = False):
     """Build controller ``name`` with its sections taken from ``gains_by_section``.
+
+    ``delay_compensation``: run the one-step predictor (control/delay.py) in front
+    of the law, for a drive that applies each command one period late.
 
     Sections the controller does not use are ignored (pass the whole file);
     missing ones keep the paper defaults; a plain mapping for a section is read
@@ -116,7 +120,7 @@ def make_controller(name: str, gains_by_section: Mapping[str, Any] | None,
             value = dataclass_from_mapping(gains_cls, value, section)
         if value is not None:
             gains[section] = value
-    return cls(gains, motor, limits, Ts)
+    return cls(gains, motor, limits, Ts, delay_compensation)
 
 
 def load_gains_file(path: str | Path) -> dict[str, Any]:

@@ -24,7 +24,9 @@ Read-only (a live change is unsafe, change them by restarting with a params file
   while it runs; a live typo in the nominal model (say Phi) moves the current
   reference of a running drive at once. Robustness is tuned through the gains.
 Everything else (gains, shaper.tau, limits, controller, state_timeout, speed_limit,
-transfer_tau) may change live: the node hands over bumplessly (control/bumpless.py).
+transfer_tau, delay_compensation) may change live: the node hands over bumplessly
+(control/bumpless.py; a switch of delay_compensation is a hand-over to the same law
+with the predictor on or off, its state carried over).
 """
 from __future__ import annotations
 
@@ -57,6 +59,7 @@ class LoopSettings:
     state_timeout: float = field(default=0.02, metadata=_range(1.0e-4, 10.0))  # [s] no state this long -> zero command, enable=0
     speed_limit: float = field(default=125.0, metadata=_range(0.0, 1.0e4))  # [rad/s] largest |setpoint|; larger ones are clamped
     transfer_tau: float = field(default=0.02, metadata=_range(0.0, 10.0))  # [s] decay time of the bumpless-transfer offset (0: none)
+    delay_compensation: bool = False  # predict the state one period ahead (control/delay.py): true for a drive that applies each command from the next period (real inverter); false for lockstep/offline timing
 
     def validate(self, prefix: str = '') -> None:
         """Checks of each field and between them; keys have no prefix (top-level names)."""
@@ -203,7 +206,8 @@ class SpeedControllerConfig:
         from pmsm_control.control.registry import make_controller
 
         return make_controller(name or self.loop.controller, self.gains, self.motor,
-                               self.limits, self.loop.control_period)
+                               self.limits, self.loop.control_period,
+                               self.loop.delay_compensation)
 
     def make_shaper(self):
         from pmsm_control.control.shaper import ReferenceShaper

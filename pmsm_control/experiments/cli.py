@@ -3,6 +3,7 @@
     experiment [--scenarios FILE] [--controllers pi,bc_ndo,ntsmc_do,bntsmc,bntsmc_ftdo]
                [--gains FILE] [--motor FILE] [--only NAME,...] [--json OUT]
                [--traces DIR] [--plots DIR] [--out DIR] [--trace-every S]
+               [--delay-compensation]
 
 With no options it simulates the paper suite (config/scenarios/paper.yaml) with
 all five controllers and prints the tables beside the paper's figures. ``--json``
@@ -11,7 +12,9 @@ writes ``{"runs": [{"scenario", "controller", "metrics", ...}], "settings": ...}
 one PNG per scenario (Figs. 5-7 style); ``--out DIR`` is all three under DIR.
 Progress (one line per finished run) goes to stderr. Default config files come
 from the source tree's config/ when run from source, else from the installed
-share/pmsm_control/config (ament_index). Bad input: ``error: <key>: <reason>``
+share/pmsm_control/config (ament_index). ``--delay-compensation`` builds every
+controller with the one-step predictor of control/delay.py (for scenarios with
+``computation_delay: 1``). Bad input: ``error: <key>: <reason>``
 on stderr and exit code 2.
 """
 from __future__ import annotations
@@ -68,6 +71,8 @@ def parse_args(argv):
     p.add_argument('--trace-every', type=float, default=1e-3, metavar='S',
                    help='CSV/plot sample spacing in s (default 1e-3; 0: every control period); '
                         'metrics always use every period')
+    p.add_argument('--delay-compensation', action='store_true',
+                   help='run every law behind the one-step delay predictor (control/delay.py)')
     return p.parse_args(argv)
 
 
@@ -127,7 +132,8 @@ def main(argv=None) -> int:
         for name in controllers:
             key = (name, sc.control_period)
             if key not in built:
-                built[key] = make_controller(name, gains, motor, limits, sc.control_period)
+                built[key] = make_controller(name, gains, motor, limits, sc.control_period,
+                                             args.delay_compensation)
     # Output places are checked before the first run, so a long run loses nothing.
     for key, d in (('--traces', args.traces), ('--plots', args.plots),
                    ('--json', args.json.parent if args.json else None)):
@@ -171,6 +177,7 @@ def main(argv=None) -> int:
         doc = {'runs': records,
                'settings': {'scenarios_file': str(scen_file), 'gains_file': str(gains_file),
                             'motor_file': str(motor_file), 'shaper_tau_s': tau,
+                            'delay_compensation': args.delay_compensation,
                             'limits': {'V_dc': limits.V_dc, 'i_max': limits.i_max}},
                'fluctuation_comparison': fluctuation_comparison(scenarios, results)}
         args.json.write_text(json.dumps(_finite(doc), indent=1, allow_nan=False, default=_json_default) + '\n')

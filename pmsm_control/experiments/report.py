@@ -134,6 +134,7 @@ def run_record(sc: Scenario, controller: str, metrics: Mapping[str, Any], nomina
         'metrics': dict(metrics),
         'paper': {k: v[controller] for k, v in sc.paper.items() if controller in v},
         'control_period_s': sc.control_period,
+        'computation_delay': sc.computation_delay,
         'duration_s': sc.duration,
         'nominal_motor': motor_dict(nominal),
         'true_motor': motor_dict(true),

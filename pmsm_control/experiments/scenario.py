@@ -12,6 +12,9 @@ A scenario file (config/scenarios/*.yaml) holds ``defaults`` and a list of
   ``{Phi: 1.3}`` for the paper's +30 % rotor flux run (``L`` scales L_d and L_q).
   The controllers keep the nominal model; only the simulated motor changes.
 - ``duration`` [s] and ``control_period`` Ts [s] (the paper samples at 0.1 ms).
+- ``computation_delay``: 0 (default; the command of sample k acts over
+  [t_k, t_{k+1}), DESIGN.md) or 1 (a real digital drive: it acts over
+  [t_{k+1}, t_{k+2})), in control periods; may also be given in ``defaults``.
 - ``paper``: optional figures the paper reports for this scenario, as
   ``{metric_key: {controller: value}}``, printed beside the simulated ones.
 
@@ -34,9 +37,11 @@ CONTROLLER_NAMES = ('pi', 'bc_ndo', 'ntsmc_do', 'bntsmc', 'bntsmc_ftdo')
 #: MotorParams fields a scenario may scale (n_p is an integer: not scalable), and L.
 PLANT_FACTORS = ('R_s', 'L_d', 'L_q', 'L', 'Phi', 'J', 'B')
 
-_SCENARIO_KEYS = ('name', 'description', 'duration', 'control_period', 'speed_ref',
-                  'load_torque', 'plant', 'paper')
-_DEFAULT_KEYS = ('duration', 'control_period')
+_SCENARIO_KEYS = ('name', 'description', 'duration', 'control_period', 'computation_delay',
+                  'speed_ref', 'load_torque', 'plant', 'paper')
+_DEFAULT_KEYS = ('duration', 'control_period', 'computation_delay')
+#: computation delays the simulator models, in control periods
+COMPUTATION_DELAYS = (0, 1)
 _NAME_RE = re.compile(r'^[A-Za-z0-9_.-]+$')   # names become file names of traces/plots
 
 
@@ -68,6 +73,7 @@ class Scenario:
     plant: Mapping[str, float] = field(default_factory=dict)
     paper: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
     description: str = ''
+    computation_delay: int = 0     # control periods between a sample and its command acting
 
     @property
     def steps(self) -> int:
@@ -136,7 +142,14 @@ def _check_paper(key: str, raw: Any) -> dict[str, dict[str, float]]:
     return out
 
 
-def _check_defaults(raw: Any) -> dict[str, float]:
+def _check_delay(key: str, raw: Any) -> int:
+    # bool is an int in Python: "true" is no number of periods
+    if isinstance(raw, bool) or not isinstance(raw, int) or raw not in COMPUTATION_DELAYS:
+        raise ConfigError(key, f'must be 0 or 1 (control periods), got {raw!r}')
+    return raw
+
+
+def _check_defaults(raw: Any) -> dict[str, Any]:
     if raw is None:
         return {}
     if not isinstance(raw, dict):
@@ -144,7 +157,8 @@ def _check_defaults(raw: Any) -> dict[str, float]:
     for k in raw:
         if k not in _DEFAULT_KEYS:
             raise ConfigError(f'defaults.{k}', f'unknown key (known: {", ".join(_DEFAULT_KEYS)})')
-    return {k: check_number(f'defaults.{k}', v, minimum=0.0, strict=True) for k, v in raw.items()}
+    return {k: _check_delay(f'defaults.{k}', v) if k == 'computation_delay'
+            else check_number(f'defaults.{k}', v, minimum=0.0, strict=True) for k, v in raw.items()}
 
 
 def parse_scenario(raw: Any, index: int, defaults: Mapping[str, float]) -> Scenario:
@@ -170,6 +184,7 @@ def parse_scenario(raw: Any, index: int, defaults: Mapping[str, float]) -> Scena
     if period > duration:
         raise ConfigError(f'{key}.control_period',
                           f'must not exceed the duration ({period:g} s > {duration:g} s)')
+    delay = _check_delay(f'{key}.computation_delay', merged.get('computation_delay', 0))
     description = raw.get('description', '')
     if not isinstance(description, str):
         raise ConfigError(f'{key}.description', f'must be a string, got {description!r}')
@@ -179,7 +194,7 @@ def parse_scenario(raw: Any, index: int, defaults: Mapping[str, float]) -> Scena
         load_torque=_check_piecewise(f'{key}.load_torque', raw['load_torque'], duration),
         plant=_check_plant(f'{key}.plant', raw.get('plant')),
         paper=_check_paper(f'{key}.paper', raw.get('paper')),
-        description=description)
+        description=description, computation_delay=delay)
 
 
 def parse_scenarios(data: Mapping[str, Any]) -> list[Scenario]:
@@ -225,4 +240,5 @@ def select(scenarios: list[Scenario], names: list[str] | None) -> list[Scenario]
 
 
 __all__ = ['Piecewise', 'Scenario', 'load_scenarios', 'parse_scenarios', 'parse_scenario',
-           'true_motor', 'select', 'METRIC_KEYS', 'CONTROLLER_NAMES', 'PLANT_FACTORS']
+           'true_motor', 'select', 'METRIC_KEYS', 'CONTROLLER_NAMES', 'PLANT_FACTORS',
+           'COMPUTATION_DELAYS']

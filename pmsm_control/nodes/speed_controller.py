@@ -346,7 +346,9 @@ class SpeedController(Node):
         values = dict(self.count)
         values.update(
             state=state, active_controller=type(self.law.controller).name or
-            self.config.loop.controller, pending_change=self.law.pending, setpoint=self._r, shaped_reference=self.law.reference.w,
+            self.config.loop.controller, pending_change=self.law.pending,
+            delay_compensation=self.law.controller.delay_compensation,
+            setpoint=self._r, shaped_reference=self.law.reference.w,
             loop_time_p50_us=lp50, loop_time_max_us=lmax,
             step_time_p50_us=sp50, step_time_max_us=smax,
             loop_time_total_p50_us=self.loop_time.total_us(0.5),
