@@ -15,11 +15,12 @@
    frame sent -> the DriveCommand frame answering it received, through the
    installed drive_bridge and (a) test/echo_controller.py, a minimal responder
    (baseline), (b) the package's speed_controller. p50/p99/max over N samples,
-   samples never answered within 50 ms, and the CPU of each process. The echo
-   case runs twice at 1 kHz: with the installed drive_bridge and with the same
-   bridge on the former cantools codec (benchmarks/cantools_protocol.py; baseline
-   for the bridge CPU). The machine's load average is printed: on a shared
-   machine these tails mostly measure the neighbours.
+   samples never answered within 50 ms, and the CPU of each process (the
+   bridge's also per sample fed). The echo case runs twice per rate: with the
+   installed drive_bridge and with the same bridge on the former cantools codec
+   (benchmarks/cantools_protocol.py; baseline for the bridge CPU). The machine's
+   load average is printed: on a shared machine these tails mostly measure the
+   neighbours, and at 1 kHz on 2 cores the CPU shares are what was left over.
 
 usage: bench_can.py [--seconds S] [--skip-loop]
 Run under tools/run-local (ROS on loopback, colcon install sourced).
@@ -321,13 +322,14 @@ def loop_latency(which: str, seconds: float, log_dir: Path, rate: float = 1000.0
         stop.set()
         ls = sorted(lat)
         p = (lambda q: ls[min(len(ls) - 1, int(q * len(ls)))] * 1e3)
-        label = f'{which} {rate:g} Hz' + (', cantools bridge' if cantools_bridge else '')
+        label = f'{which} {rate:g} Hz'
         print(f'   {label:34s} {p(0.5):7.3f} {p(0.99):7.3f} {ls[-1] * 1e3:8.3f}   '
               f'{n - len(ls):5d} of {n}')
         d = diag.get('drive_bridge: CAN drive link', {})
         print(f'   {"":34s} inside the bridge (sample complete -> command sent): p50 '
               f'{d.get("latency_p50_ms", "?")}, p99 {d.get("latency_p99_ms", "?")} ms')
-        print(f'   {"":34s} CPU %: bridge {cpu[0]:.0f}, controller {cpu[1]:.0f}, '
+        print(f'   {"":34s} CPU %: bridge {cpu[0]:.0f} ({cpu[0] / 100 * seconds / n * 1e6:.0f} us per '
+              f'sample{", cantools codec" if cantools_bridge else ""}), controller {cpu[1]:.0f}, '
               f'can_remote server {cpu[2]:.0f}, this inverter {cpu[3]:.0f}')
         canbus.close_bus(bus)
     finally:
@@ -361,10 +363,12 @@ def main() -> int:
     print(f'   {"controller":34s} {"p50":>7s} {"p99":>7s} {"max":>8s}   unanswered')
     with tempfile.TemporaryDirectory(prefix='bench_can_') as tmp:
         loop_latency('echo_controller (baseline)', args.seconds, Path(tmp))
-        loop_latency('echo_controller', args.seconds, Path(tmp), cantools_bridge=True)
+        loop_latency('echo, cantools bridge', args.seconds, Path(tmp), cantools_bridge=True)
         loop_latency('speed_controller', args.seconds, Path(tmp))
         if args.low_rate:
             loop_latency('echo_controller (baseline)', args.seconds, Path(tmp), args.low_rate)
+            loop_latency('echo, cantools bridge', args.seconds, Path(tmp), args.low_rate,
+                         cantools_bridge=True)
             loop_latency('speed_controller', args.seconds, Path(tmp), args.low_rate)
     return 0
 
