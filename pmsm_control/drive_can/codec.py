@@ -93,15 +93,18 @@ def _layout(msg, sig) -> SignalLayout:
         shift = sig.start            # Intel: the start bit is the LSB, byte*8 + bit
     if shift < 0 or shift + sig.length > nbits:
         raise ProtocolError(f'{where}: bits do not fit in the {msg.length}-byte frame')
-    conv = type(sig.conversion).__name__
-    kind = {'IdentityConversion': 'identity', 'LinearIntegerConversion': 'integer',
-            'LinearConversion': 'linear'}.get(conv)
+    # The rule of cantools' BaseConversion.factory (choices or not): scale 1 and offset
+    # 0 -> identity (raw ints as they are); integer scale and offset -> integer
+    # arithmetic (ints out); else float arithmetic.
     scale, offset = sig.conversion.scale, sig.conversion.offset
-    if conv == 'NamedSignalConversion':      # choices on top of one of the three
-        kind = {'IdentityConversion': 'identity', 'LinearIntegerConversion': 'integer',
-                'LinearConversion': 'linear'}.get(type(sig.conversion._conversion).__name__)
-    if kind is None or scale == 0:
-        raise ProtocolError(f'{where}: conversion {conv} (scale {scale}) is not supported')
+    if scale == 0:
+        raise ProtocolError(f'{where}: scale 0')
+    if scale == 1 and offset == 0:
+        kind = 'identity'
+    elif float(scale).is_integer() and float(offset).is_integer():
+        kind, scale, offset = 'integer', int(scale), int(offset)
+    else:
+        kind = 'linear'
     field = SignalLayout(sig.name, sig.length, bool(sig.is_signed),
                          sig.byte_order == 'big_endian', shift, scale, offset, kind,
                          0, 0, frozenset(sig.choices or ()))
@@ -151,7 +154,8 @@ def _struct_layout(n_bytes: int, layouts: list[SignalLayout]):
     other sub-byte signals. Bytes no signal uses are pad bytes ('x', encoded 0).
     """
     fields: dict[int, tuple[str, int]] = {}     # first byte -> (struct code, bytes)
-    covered: set[int] = set()
+    covered: set[int] = set()                   # bytes some field uses
+    shared: set[int] = set()                    # bytes whose 'B' holds sub-byte signals
     orders: set[str] = set()
     placed = []
     for s in layouts:
@@ -162,9 +166,10 @@ def _struct_layout(n_bytes: int, layouts: list[SignalLayout]):
         bit = s.shift % 8
         sub = first == last and s.length < 8
         if sub:
-            if fields.setdefault(first, ('B', 1)) != ('B', 1) or \
-                    first in covered and not any(p[0] == first and p[3] for p in placed):
-                return None
+            if first in covered and first not in shared:
+                return None                      # the byte is part of a whole field
+            shared.add(first)
+            fields[first] = ('B', 1)
         elif bit == 0 and s.length in _STRUCT_CODE:
             span = set(range(first, last + 1))
             if span & covered:
