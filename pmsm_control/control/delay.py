@@ -192,7 +192,8 @@ def predict(xd, pd, i_d, i_q, omega, w, dw, ddw, u_d, u_q, d1_hat):
             w + Ts * dw + 0.5 * Ts * Ts * ddw, dw + Ts * ddw, ddw)
 
 
-def holding_voltage(motor: MotorParams, i_d: float, i_q: float, omega: float) -> tuple[float, float]:
+def holding_voltage(motor: MotorParams, i_d: float, i_q: float,
+                    omega: float) -> tuple[float, float]:
     """The (u_d, u_q) that holds the currents constant at speed omega, eq. (1) at di/dt = 0.
 
     The predictor's assumption for the command in flight when a law (re)starts from a

@@ -197,5 +197,6 @@ def warm_up(kernels) -> float:
             # compile/load for exactly the argument types simulate() passes
             loop.compile('(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], '
                          'float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], '
-                         'float64, int64, float64[:, ::1], float64[::1], float64[::1], int64, int64)')
+                         'float64, int64, float64[:, ::1], float64[::1], float64[::1], int64, '
+                         'int64)')
     return time.perf_counter() - t0
