@@ -212,3 +212,28 @@ def test_off_is_the_kernel_alone(name):
         assert (u.u_d, u.u_q) == ref[:2]
         assert a.held == u
     assert np.array_equal(a.x, x)
+
+
+def test_interpreted_predictor_equals_the_compiled_one():
+    """PMSM_NO_JIT=1 (same source, interpreted) gives the compiled prediction."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    repo = Path(__file__).resolve().parents[1]
+    args = (0.3, 4.0, 70.0, 60.0, 100.0, 10.0, -20.0, 120.0, -150.0)
+    code = ('import json; from pmsm_control import _jit; from pmsm_control.control import delay;'
+            'from pmsm_control.model.params import MotorParams;'
+            'xd = delay.initial_state(); pd = delay.pack_predictor(MotorParams(), 1e-3);'
+            f'a = delay.predict(xd, pd, {", ".join(map(repr, args))});'
+            f'b = delay.predict(xd, pd, {", ".join(map(repr, args))});'
+            'print(json.dumps({"jit": _jit.JIT_ENABLED, "p": list(a) + list(b)}))')
+    env = dict(os.environ, PMSM_NO_JIT='1', PYTHONPATH=str(repo))
+    res = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
+                         timeout=120, check=True)
+    out = json.loads(res.stdout)
+    assert out['jit'] is False
+    xd, pd = delay.initial_state(), delay.pack_predictor(M, 1e-3)
+    compiled = list(delay.predict(xd, pd, *args)) + list(delay.predict(xd, pd, *args))
+    np.testing.assert_allclose(out['p'], compiled, rtol=1e-12, atol=1e-12)

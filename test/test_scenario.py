@@ -135,3 +135,10 @@ def test_file_errors(tmp_path):
     ok = tmp_path / 'ok.yaml'
     ok.write_text(yaml.safe_dump(GOOD))
     assert load_scenarios(ok)[0].name == 'short'
+
+
+def test_delay_suite_is_delayed_at_1ms():
+    scenarios = load_scenarios(REPO / 'config' / 'scenarios' / 'delay.yaml')
+    assert len(scenarios) == 4
+    assert all(s.computation_delay == 1 and s.control_period == 1e-3 for s in scenarios)
+    assert all(s.computation_delay == 0 for s in load_scenarios(PAPER))
