@@ -237,3 +237,13 @@ def test_interpreted_predictor_equals_the_compiled_one():
     xd, pd = delay.initial_state(), delay.pack_predictor(M, 1e-3)
     compiled = list(delay.predict(xd, pd, *args)) + list(delay.predict(xd, pd, *args))
     np.testing.assert_allclose(out['p'], compiled, rtol=1e-12, atol=1e-12)
+
+
+def test_large_signal_raw_reversal_stays_inside_the_current_limit():
+    """Unshaped +/-1000 r/min reversal (the current limit and the voltage circle act)."""
+    sc = Scenario('rev', 1.2, 1e-3, Piecewise((0.0, 0.6), (104.72, -104.72)),
+                  Piecewise.constant(0.5), computation_delay=1)
+    run = simulate(sc, make_controller('bntsmc_ftdo', None, M, LIM, 1e-3, True), M, LIM, 0.0)
+    assert np.abs(run.column('i_q')).max() <= LIM.i_max      # 9.5 A measured
+    assert abs(run.column('speed')[-1] + 104.72) < 0.05
+    assert np.hypot(run.column('u_d'), run.column('u_q')).max() <= LIM.u_max + 1e-9
