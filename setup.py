@@ -35,6 +35,7 @@ setup(
             'replay = pmsm_control.nodes.replay:main',
             'analyze = pmsm_control.logs.analyze:main',
             'closed_loop = pmsm_control.nodes.closed_loop:main',
+            'drive_stack = pmsm_control.nodes.drive_stack:main',
         ],
     },
 )

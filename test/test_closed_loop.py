@@ -1,7 +1,8 @@
 """Acceptance of the main job: the real loop through ROS and CAN against the offline simulator.
 
-closed_loop (installed executable) starts speed_controller, drive_bridge, motor_sim
-and mcap_recorder as separate processes over a python-can-remote server and runs
+closed_loop (installed executable) starts speed_controller, drive_bridge and motor_sim
+(composed in one drive_stack process on python-can's virtual bus, the default, or as
+separate processes over a python-can-remote server) and mcap_recorder, and runs
 config/scenarios/closed_loop.yaml's load_step_600 in lockstep: 600 r/min from rest,
 3 N m applied at 0.6 s and removed at 1.1 s, Ts = 1 ms, the same plant, gains and
 shaper as the offline simulator (experiments/simulate.py).
@@ -26,6 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from conftest import executable
 from pmsm_control.experiments.metrics import METRIC_KEYS
@@ -60,9 +62,16 @@ def alive(pid: int) -> bool:
     return stat.exists() and stat.read_text().rsplit(')', 1)[1].split()[0] != 'Z'
 
 
-def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path):
+PROCESSES = {'inproc': {'drive_stack', 'mcap_recorder'},
+             'remote': {'speed_controller', 'drive_bridge', 'motor_sim', 'can_server',
+                        'mcap_recorder'}}
+
+
+@pytest.mark.parametrize('transport', ['inproc', 'remote'])
+def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, transport):
     out = tmp_path / 'run'
     r = run_closed_loop(ros_env, '--scenario', 'load_step_600', '--mode', 'lockstep',
+                        '--transport', transport,
                         '--out', str(out), '--stall-timeout', '120')   # a loaded CI machine
     assert r.returncode == 0, r.stderr[-3000:]
     doc = json.loads((out / 'report.json').read_text())
@@ -86,17 +95,21 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path):
     # drive disabled at the end, every process ended, and the MCAP log finished
     assert doc['drive_disabled_at_end'] is True
     assert doc['motor_sim']['unanswered'] == 0
-    assert set(doc['exit_codes']) >= {'speed_controller', 'drive_bridge', 'motor_sim',
-                                      'can_server'}
+    assert doc['transport'] == transport
+    assert set(doc['exit_codes']) == PROCESSES[transport]
+    assert all(code == 0 for code in doc['exit_codes'].values()), doc['exit_codes']
     bags = list((out / 'log').glob('*.mcap'))
     assert bags and (out / 'log' / 'metadata.yaml').exists()
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
     with AnyReader([out / 'log'], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as bag:
         counts = {c.topic: c.msgcount for c in bag.connections}
-    # every loop topic is in the log (how many the recorder kept is its own business:
-    # docs/mcap.md and benchmarks/bench_mcap.py)
-    assert counts.get('/drive/command', 0) > 0 and counts.get('/speed_ref', 0) >= 2
+    # every loop topic is in the log, each sample once (the publishers' history lets
+    # the recorder lag, ros_msgs.py); the 60 s count at 1 kHz is bench_mcap.py's
+    assert counts.get('/speed_ref', 0) >= 2
+    n = doc['motor_sim']['periods']
+    for topic in ('/drive/state', '/drive/command', '/speed', '/d1_hat'):
+        assert n - 5 <= counts.get(topic, 0) <= n + 5, (topic, counts.get(topic), n)
     assert counts.get('/motor_sim/true_state', 0) > 0
     # Issue 5: the metrics `analyze` computes from the log agree with the offline
     # simulator's (lockstep: on the drive's sample clock, 1 ms per sample).
@@ -112,10 +125,14 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path):
             assert abs(a - b) <= (0.002 if key.endswith('_s') else 0.2), (key, a, b)
 
 
-def test_a_node_that_dies_ends_the_run_with_one_line_and_no_leftovers(ros_env, tmp_path):
+@pytest.mark.parametrize('transport,victim_name', [('inproc', 'drive_stack'),
+                                                 ('remote', 'motor_sim')])
+def test_a_node_that_dies_ends_the_run_with_one_line_and_no_leftovers(ros_env, tmp_path,
+                                                                      transport, victim_name):
     out = tmp_path / 'run'
     proc = subprocess.Popen([str(executable('closed_loop')), '--out', str(out),
-                             '--scenario', 'step_600', '--no-record'], env=ros_env,
+                             '--scenario', 'step_600', '--no-record', '--transport', transport],
+                            env=ros_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         victim, seen = None, set()
@@ -127,10 +144,10 @@ def test_a_node_that_dies_ends_the_run_with_one_line_and_no_leftovers(ros_env, t
                     cmd = Path(f'/proc/{pid}/cmdline').read_bytes()
                 except OSError:
                     continue
-                if b'motor_sim' in cmd and b'--params-file' in cmd:
+                if victim_name.encode() in cmd.rstrip(b'\0').split(b'\0')[-1] and b'--params-file' in cmd:
                     victim = pid
             time.sleep(0.05)
-        assert victim is not None, 'motor_sim never started'
+        assert victim is not None, f'{victim_name} never started'
         time.sleep(1.0)
         os.kill(victim, signal.SIGKILL)
         _, err = proc.communicate(timeout=120)
@@ -140,7 +157,7 @@ def test_a_node_that_dies_ends_the_run_with_one_line_and_no_leftovers(ros_env, t
             proc.wait()
     assert proc.returncode == 2
     lines = [ln for ln in err.splitlines() if ln.startswith('error:')]
-    assert len(lines) == 1 and 'motor_sim' in lines[0], err[-2000:]
+    assert len(lines) == 1 and victim_name in lines[0], err[-2000:]
     seen.update(children_of(proc.pid))
     assert not [p for p in seen if alive(p)], 'processes left behind'
 
@@ -158,6 +175,7 @@ BAD = [
     (['--scenarios', '/nonexistent.yaml'], '/nonexistent.yaml: no such file'),
     (['--controller', 'lqr'], 'controller'),
     (['--mode', 'fast'], '--mode'),
+    (['--transport', 'udp_multicast'], '--transport'),
     (['--stall-timeout', '0'], '--stall-timeout'),
 ]
 

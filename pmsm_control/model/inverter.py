@@ -200,6 +200,11 @@ class Inverter:
     def gates_on(self) -> bool:
         return self.state == ENABLED
 
+    @property
+    def disable_pending(self) -> bool:
+        """A disable command was received and acts at its PWM update (or period start)."""
+        return any(not enable for *_, enable in self._pending)
+
     # -- the two operations ----------------------------------------------------------
     def command(self, u_d: float, u_q: float, enable: bool, at: float = 0.0) -> None:
         """A valid command that arrived ``at`` seconds after t_k (0 in lockstep).

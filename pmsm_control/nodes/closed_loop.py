@@ -1,12 +1,16 @@
-"""closed_loop: the main job. The real nodes, separate processes, one scenario over CAN.
+"""closed_loop: the main job. The real nodes, one scenario over CAN, log and report.
 
     make demo        # = tools/run-local install/pmsm_control/lib/pmsm_control/closed_loop
-    closed_loop [--scenarios FILE] [--scenario NAME] [--mode lockstep|realtime] [--out DIR]
+    closed_loop [--scenarios FILE] [--scenario NAME] [--mode lockstep|realtime]
+                [--transport inproc|remote] [--out DIR]
 
-It starts a python-can-remote server on 127.0.0.1 (a free port) and the installed
-speed_controller, drive_bridge, motor_sim and mcap_recorder, each in its own
-process with this process's environment plus ROS_AUTOMATIC_DISCOVERY_RANGE=
-LOCALHOST; drives /speed_ref and /load_torque from the scenario's piecewise
+It starts the installed nodes with this process's environment plus
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: with ``--transport inproc`` (default)
+speed_controller, drive_bridge and motor_sim composed in one drive_stack process on
+python-can's virtual bus (controller and bridge connected intra-process,
+nodes/drive_stack.py); with ``--transport remote`` each in its own process and a
+python-can-remote server on 127.0.0.1 (a free port) as the bus; and mcap_recorder in
+its own process. It drives /speed_ref and /load_torque from the scenario's piecewise
 functions at the simulated time (lockstep: motor_sim holds before each breakpoint
 sample until the new values are acknowledged, experiments/loop_compare.py; real
 time: by the wall clock); waits for the end; disables the drive and stops every
@@ -36,6 +40,8 @@ from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError
 from pmsm_control.nodes.bringup import Bringup, BringupError, child_env
 
 NODES = ('motor_sim', 'drive_bridge', 'speed_controller')
+TRANSPORTS = ('inproc', 'remote')
+VIRTUAL_CHANNEL = 'closed_loop'      # python-can virtual bus inside the drive_stack process
 RECORDED = ['/speed_ref', '/load_torque', '/drive/state', '/drive/command', '/speed', '/iq',
             '/id', '/d1_hat', '/diagnostics', '/motor_sim/true_state']
 DEFAULT_SCENARIO = 'load_step_600'
@@ -57,6 +63,10 @@ def parse_args(argv):
     p.add_argument('--scenario', default=DEFAULT_SCENARIO,
                    help='scenario name (default: %(default)s)')
     p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    p.add_argument('--transport', choices=TRANSPORTS, default='inproc',
+                   help='inproc: the three nodes composed in one drive_stack process on '
+                        "python-can's virtual bus; remote: one process per node over "
+                        'python-can-remote (default: %(default)s)')
     p.add_argument('--out', type=Path, help='output directory (default: out/closed_loop-<time>)')
     p.add_argument('--controller', default='bntsmc_ftdo', help='control law (default: %(default)s)')
     p.add_argument('--gains', help='gains file (default: config/controllers.yaml)')
@@ -92,6 +102,7 @@ class Setup:
         from pmsm_control.nodes.motor_sim import package_config
 
         self.mode = args.mode
+        self.transport = args.transport
         self.scen_file = Path(args.scenarios) if args.scenarios else \
             package_config('scenarios/closed_loop.yaml')
         self.scenario = select(load_scenarios(self.scen_file), [args.scenario])[0]
@@ -116,17 +127,20 @@ class Setup:
             raise ConfigError('--out', f'{self.out} exists and is not empty')
         self.record = not args.no_record
 
-    def params(self, can_url: str) -> dict[str, dict]:
-        """Parameter documents of the three nodes (and the recorder)."""
+    def params(self, can_url: str | None = None) -> dict[str, dict]:
+        """Parameter documents of the three nodes (and the recorder); ``can_url``: the
+        python-can-remote server (transport remote), else the in-process virtual bus."""
         sc, lock = self.scenario, self.mode == 'lockstep'
-        motor_sim = {'interface': 'remote', 'channel': can_url, 'mode': self.mode,
+        bus = {'interface': 'remote', 'channel': can_url} if can_url else \
+            {'interface': 'virtual', 'channel': VIRTUAL_CHANNEL}
+        motor_sim = {**bus, 'mode': self.mode,
                      'control_period': self.Ts, 'motor_file': str(self.motor_file.resolve()),
                      'load_torque': 0.0,                    # the pre-roll has no load
                      'lockstep.run_until': 0.0,            # held before sample 0
                      'stats_file': str((self.out / 'motor_sim_stats.json').resolve())}
         for name, factor in sc.plant.items():
             motor_sim[f'plant.{name}_scale'] = float(factor)
-        bridge = {'interface': 'remote', 'channel': can_url}
+        bridge = dict(bus)
         ctrl = {'controller': self.cls.name or self.controller.name, 'control_period': self.Ts,
                 'shaper.tau': float(self.shaper_tau)}
         if lock:
@@ -209,9 +223,20 @@ class Driver:
         m.data = float(value)
         self.pub[name].publish(m)
 
-    def wait_acked(self, names, timeout: float = 10.0) -> bool:
+    def wait_acked(self, names, timeout: float = 10.0, check=lambda: None) -> bool:
+        """Every subscriber has the last message on ``names``; ``check()`` (raises if a
+        child died: a dead subscriber would hold the wait for the whole timeout) runs
+        between slices of 0.1 s."""
         from rclpy.duration import Duration
-        return all(self.pub[n].wait_for_all_acked(Duration(seconds=timeout)) for n in names)
+        deadline = time.monotonic() + timeout
+        pending = list(names)
+        while pending:
+            pending = [n for n in pending
+                       if not self.pub[n].wait_for_all_acked(Duration(seconds=0.1))]
+            check()
+            if pending and time.monotonic() > deadline:
+                return False
+        return True
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
@@ -235,10 +260,12 @@ class Driver:
         self.node.destroy_node()
 
 
-def _unmet(drv: Driver, record: bool) -> list[str]:
-    """Conditions of 'every node is up' that do not hold yet, in words."""
+def _unmet(drv: Driver, record: bool, intra: bool = False) -> list[str]:
+    """Conditions of 'every node is up' that do not hold yet, in words; ``intra``: the
+    controller and the bridge are connected inside drive_stack, not by subscriptions."""
     n = drv.node
     rec = 1 if record else 0
+    loop = 0 if intra else 1
     subs = {name: pub.get_subscription_count() for name, pub in drv.pub.items()}
     need = [
         ('speed_controller subscribed to /speed_ref', subs['speed_ref'] >= 1 + rec),
@@ -248,10 +275,10 @@ def _unmet(drv: Driver, record: bool) -> list[str]:
          n.count_publishers('/motor_sim/true_state') >= 1),
         ('drive_bridge publishing /drive/state', n.count_publishers('/drive/state') >= 1),
         ('speed_controller subscribed to /drive/state',
-         n.count_subscribers('/drive/state') >= 1 + rec),
+         n.count_subscribers('/drive/state') >= loop + rec),
         ('speed_controller publishing /drive/command', n.count_publishers('/drive/command') >= 1),
         ('drive_bridge subscribed to /drive/command',
-         n.count_subscribers('/drive/command') >= 1 + rec),
+         n.count_subscribers('/drive/command') >= loop + rec),
     ]
     if record:
         for topic in RECORDED:
@@ -288,7 +315,7 @@ def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
     state = {'missing': []}
 
     def up():
-        state['missing'] = _unmet(drv, setup.record)
+        state['missing'] = _unmet(drv, setup.record, setup.transport == 'inproc')
         return not state['missing']
     _wait(up, startup_timeout, lambda: f'nodes did not come up within {startup_timeout:g} s '
           f"(still waiting for: {'; '.join(state['missing'])})", b)
@@ -315,7 +342,7 @@ def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
             drv.publish(name, seg.speed_ref if name == 'speed_ref' else seg.load_torque)
         if lock or i <= 1:
             # Acknowledged by every subscriber before the sample that must see it.
-            if not drv.wait_acked(changed):
+            if not drv.wait_acked(changed, check=b.check_alive):
                 raise LoopError('setpoint not acknowledged by its subscribers within 10 s')
             end = seg.k_end if (lock or i == 0) else n + k0
             drv.publish('run_until', (end - 0.5) * Ts)
@@ -330,13 +357,19 @@ def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
 
 def shut_down(b: Bringup) -> dict[str, int | None]:
     """Controller first, then the bridge (its SIGINT sends the disable frame), then the
-    inverter (it writes its figures), the recorder (finishes the MCAP), the server."""
+    inverter (it writes its figures), the recorder (finishes the MCAP), the server.
+    drive_stack keeps that order inside its one process (nodes/drive_stack.py)."""
     codes = {}
-    for name in ('speed_controller', 'drive_bridge'):
-        codes[name] = b.stop(name)
-    time.sleep(0.2)                      # the disable frame reaches the held inverter
-    for name in ('motor_sim', 'mcap_recorder', 'can_server'):
-        codes[name] = b.stop(name)
+    if b.get('drive_stack') is not None:
+        codes['drive_stack'] = b.stop('drive_stack')
+    else:
+        for name in ('speed_controller', 'drive_bridge'):
+            codes[name] = b.stop(name)
+        time.sleep(0.2)                  # the disable frame reaches the held inverter
+        codes['motor_sim'] = b.stop('motor_sim')
+    for name in ('mcap_recorder', 'can_server'):
+        if b.get(name) is not None:
+            codes[name] = b.stop(name)
     return codes
 
 
@@ -376,6 +409,7 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
     if bags:
         files['MCAP log'] = ', '.join(str(p) for p in bags)
     doc = {'scenario': sc.name, 'description': sc.description, 'mode': setup.mode,
+           'transport': setup.transport,
            'controller': setup.controller.name, 'control_period': setup.Ts,
            'samples': int(len(trace)), 'wall_s': wall,
            'periods_per_s': len(trace) / wall if wall > 0 else math.nan,
@@ -388,6 +422,30 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
     doc['files'].update(report=str(md), report_json=str(js))
     write_report(out, doc)
     return doc
+
+
+def start_nodes(setup: Setup, b: Bringup) -> None:
+    """The node processes with their parameter files in out/params/ (and the server)."""
+    params_dir = setup.out / 'params'
+    params_dir.mkdir(exist_ok=True)
+    setup.record = setup.record and (b.exe_dir / 'mcap_recorder').exists()
+    inproc = setup.transport == 'inproc'
+    docs = setup.params(None if inproc else b.start_can_server())
+    if not setup.record:
+        docs.pop('mcap_recorder', None)
+
+    def write(name, doc):
+        path = params_dir / f'{name}.yaml'
+        path.write_text(yaml.safe_dump(doc, sort_keys=False))
+        return str(path)
+    if inproc:
+        stack = {}
+        for name in NODES:
+            stack.update(docs.pop(name))
+        b.start('drive_stack', '--nodes', ','.join(NODES), '--ros-args', '--params-file',
+                write('drive_stack', stack))
+    for name, doc in docs.items():
+        b.start(name, '--ros-args', '--params-file', write(name, doc))
 
 
 def main(argv=None) -> int:
@@ -408,17 +466,7 @@ def main(argv=None) -> int:
     drv = None
     try:
         with Bringup(setup.out / 'logs', env) as b:
-            url = b.start_can_server()
-            params_dir = setup.out / 'params'
-            params_dir.mkdir(exist_ok=True)
-            names = list(NODES) + (['mcap_recorder'] if setup.record and
-                                   (b.exe_dir / 'mcap_recorder').exists() else [])
-            setup.record = 'mcap_recorder' in names
-            for name, doc in setup.params(url).items():
-                if name in names:
-                    path = params_dir / f'{name}.yaml'
-                    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-                    b.start(name, '--ros-args', '--params-file', str(path))
+            start_nodes(setup, b)
             try:
                 rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
                 drv = Driver()
@@ -439,7 +487,8 @@ def main(argv=None) -> int:
             rclpy.try_shutdown()
     doc = finish(setup, rows, d1, wall, codes)
     c = doc['comparison']
-    print(f"closed loop {doc['scenario']} ({doc['mode']}, {doc['controller']}): {doc['samples']} "
+    print(f"closed loop {doc['scenario']} ({doc['mode']}, {doc['transport']}, "
+          f"{doc['controller']}): {doc['samples']} "
           f"samples in {wall:.2f} s wall ({doc['periods_per_s']:.0f} periods/s)")
     print(f"  speed vs offline simulator: RMS {c['speed_rms']:.3g} rad/s, max "
           f"{c['speed_max_abs']:.3g} rad/s; drive disabled at the end: "

@@ -46,8 +46,8 @@ from pmsm_control.drive_can.link import DriveLink, LinkConfig
 from pmsm_control.drive_can.protocol import (STATE_NAMES, DriveProtocol, ProtocolError,
                                              Sample, Status, fault_names, status_word)
 from pmsm_control.drive_interface import COMMAND_TOPIC, STATE_TOPIC
-from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_QOS, DriveState, LayoutError,
-                                         pack_state, unpack_command)
+from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_PUBLISHER_QOS, LOOP_QOS,
+                                         DriveState, LayoutError, pack_state, unpack_command)
 
 NODE_NAME = 'drive_bridge'
 _BUS_PARAMS = ('interface', 'channel', 'bitrate', 'dbc_file')
@@ -122,6 +122,7 @@ class DriveBridge(LifecycleNode):
         self._cmd_sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC,
                                                  self._on_command, LOOP_QOS)
         self._diag_timer = None
+        self._intra_state = None
         self.bad_commands = 0
         self.last_command_drop = ''
 
@@ -154,7 +155,7 @@ class DriveBridge(LifecycleNode):
             self.config_error = str(exc)
             return TransitionCallbackReturn.FAILURE
         self._state_pub = self.create_lifecycle_publisher(Float64MultiArray, STATE_TOPIC,
-                                                          LOOP_QOS)
+                                                          LOOP_PUBLISHER_QOS)
         self.link = DriveLink(cfg, self.proto, self._on_sample, self._publish_diagnostics)
         self.link.start()
         if self.link.bus_open:
@@ -207,6 +208,39 @@ class DriveBridge(LifecycleNode):
             self.link.forwarding = False
             self.link.send_disable()
 
+    # ---- start and stop (main() and the drive_stack container) ------------------------
+    def autostart(self) -> str | None:
+        """configure + activate; the reason if configure failed (the node stays unconfigured)."""
+        self.trigger_configure()
+        if self.link is None:
+            return getattr(self, 'config_error', 'configure failed')
+        self.trigger_activate()
+        return None
+
+    def finish(self) -> None:
+        """Exit path: a disable frame now, then shutdown (disable again, bus closed)."""
+        self.emergency_disable()
+        if self._state_machine.current_state[1] in ('unconfigured', 'inactive', 'active'):
+            self.trigger_shutdown()
+
+    # ---- intra-process composition ------------------------------------------------------
+    def connect_intra_process(self, on_state):
+        """Hand each drive sample to ``on_state`` by direct call; commands by direct call.
+
+        For a container that also holds the speed_controller (nodes/drive_stack.py):
+        ``on_state(msg)`` receives every /drive/state message in the CAN reader thread
+        before it is published (recorders still see it), and ``take_command`` takes
+        /drive/command messages in place of the subscription, which is removed
+        (commands published by other nodes are then not forwarded to the drive).
+        """
+        self.destroy_subscription(self._cmd_sub)
+        self._cmd_sub = None
+        self._intra_state = on_state
+
+    def take_command(self, msg: Float64MultiArray) -> None:
+        """One /drive/command by direct call (connect_intra_process); any thread."""
+        self._on_command(msg)
+
     # ---- data path ------------------------------------------------------------------
     def _on_sample(self, seq: int, s: Sample, st: Status, t_rx: float) -> None:
         """Reader thread: one consistent inverter sample -> one /drive/state."""
@@ -214,8 +248,11 @@ class DriveBridge(LifecycleNode):
         if pub is None or not self._active:
             return
         stamp = self.get_clock().now().nanoseconds * 1e-9
-        pub.publish(pack_state(DriveState(float(seq), stamp, s.omega, s.theta, s.i_d, s.i_q,
-                                          st.u_dc, float(status_word(st.state, st.faults)))))
+        msg = pack_state(DriveState(float(seq), stamp, s.omega, s.theta, s.i_d, s.i_q,
+                                    st.u_dc, float(status_word(st.state, st.faults))))
+        if self._intra_state is not None:
+            self._intra_state(msg)        # the controller answers before anyone else looks
+        pub.publish(msg)
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         link = self.link
@@ -302,21 +339,16 @@ def main(args=None) -> int:
     executor.add_node(node)
     code = 0
     if node.get_parameter('autostart').value:
-        node.trigger_configure()
-        if node.link is None:
-            print(f'error: {getattr(node, "config_error", "configure failed")}',
-                  file=sys.stderr)
+        error = node.autostart()
+        if error is not None:
+            print(f'error: {error}', file=sys.stderr)
             code = EXIT_BAD_INPUT
             stop.set()
-        else:
-            node.trigger_activate()
     try:
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     finally:
-        node.emergency_disable()
-        if node._state_machine.current_state[1] in ('unconfigured', 'inactive', 'active'):
-            node.trigger_shutdown()          # on_shutdown: disable frame again, bus closed
+        node.finish()
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()

@@ -385,6 +385,37 @@ class MotorSim(Node):
         if self._stats_file:
             Path(self._stats_file).write_text(json.dumps(self.figures(), indent=1) + '\n')
 
+    # -- start and stop (main() and the drive_stack container) -------------------------
+    @property
+    def disabled(self) -> bool:
+        """The power stage is off, or a disable it received is about to act (pending in
+        the period being served, or kept from a hold)."""
+        inv = self.inverter
+        return inv.state != 'ENABLED' or inv.disable_pending or self._deferred_disable
+
+    def start(self) -> None:
+        """Start the inverter clock (the node's own thread)."""
+        self.thread.start()
+
+    def finish(self) -> None:
+        """Stop the clock, then send what is left while the ROS context is still alive:
+        a disable that came during the last hold, the last rows, the diagnostics and
+        the stats file; close the bus."""
+        self.stop.set()
+        if self.thread.is_alive():
+            self.thread.join(5.0)
+        if (self._deferred_disable or self.inverter.disable_pending) and \
+                not self.thread.is_alive():
+            try:
+                # a disable that came during the last hold, or in the period being served
+                self._apply_disable_now()
+            except Exception:  # noqa: BLE001 - the bus is gone: the state still counts
+                pass
+        self._flush()
+        self._publish_diagnostics()
+        self.write_stats()
+        close_bus(self.bus)
+
 
 def _fmt(x) -> str:
     if isinstance(x, float):
@@ -408,22 +439,12 @@ def main(args=None) -> int:
         signal.signal(sig, lambda *_: node.stop.set())
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    node.thread.start()
+    node.start()
     try:
         while not node.stop.is_set():
             executor.spin_once(timeout_sec=0.05)
     finally:
-        node.stop.set()
-        node.thread.join(5.0)
-        if node._deferred_disable and not node.thread.is_alive():
-            try:
-                node._apply_disable_now()  # a disable that came during the last hold
-            except Exception:  # noqa: BLE001 - the bus is gone: the state still counts
-                pass
-        node._flush()
-        node._publish_diagnostics()
-        node.write_stats()
-        close_bus(node.bus)
+        node.finish()
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()

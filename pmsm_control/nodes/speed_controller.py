@@ -15,6 +15,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 
 import numpy as np
@@ -35,8 +36,9 @@ from pmsm_control.control.registry import CONTROLLERS
 from pmsm_control.control.speed_controller_params import ParamSpec, build_config, parameter_specs
 from pmsm_control.drive_can.protocol import ENABLED, STATE_NAMES, fault_names, split_status_word
 from pmsm_control.drive_interface import COMMAND_TOPIC, STATE_TOPIC
-from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_QOS, OPERATOR_QOS, SETPOINT_QOS,
-                                         DriveCommand, LayoutError, pack_command, unpack_state)
+from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_PUBLISHER_QOS, LOOP_QOS,
+                                         OPERATOR_QOS, SETPOINT_QOS, DriveCommand, LayoutError,
+                                         pack_command, unpack_state)
 
 #: loop-only settings: a change needs no new law
 _LOOP_ONLY = frozenset({'state_timeout', 'speed_limit'})
@@ -131,14 +133,21 @@ class SpeedController(Node):
         self.step_time = TimeStats()
         self._last_reason = ''
 
-        self.cmd_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, LOOP_QOS)
+        self.cmd_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC,
+                                              LOOP_PUBLISHER_QOS)
         self.op_pub = {name: self.create_publisher(Float64, name, OPERATOR_QOS)
                        for name in ('/speed', '/iq', '/id', '/d1_hat')}
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self._op_msg = {name: Float64() for name in self.op_pub}
         self._cmd_msg = pack_command(DriveCommand(0.0, 0.0, 0.0, 0.0, 0.0))  # refilled per sample
         self._clock = self.get_clock()
-        self.create_subscription(Float64MultiArray, STATE_TOPIC, self._on_state, LOOP_QOS)
+        # Under composition (nodes/drive_stack.py) the drive's samples may arrive on the
+        # bridge's CAN thread while this node's executor runs the other callbacks: one
+        # lock makes each sample, stale check and law swap whole (uncontended: ~0.1 us).
+        self._loop_lock = threading.RLock()
+        self._intra_command = None
+        self._state_sub = self.create_subscription(Float64MultiArray, STATE_TOPIC,
+                                                   self._on_state, LOOP_QOS)
         self.create_subscription(Float64, '/speed_ref', self._on_speed_ref, SETPOINT_QOS)
         self._stale_timer = self.create_timer(self._check_period(), self._check_stale)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -171,8 +180,31 @@ class SpeedController(Node):
         # Detection within 1.25 state_timeout; never busier than 1 kHz.
         return max(self.config.loop.state_timeout / 4.0, 1e-3)
 
+    # -- intra-process composition ----------------------------------------------
+    def connect_intra_process(self, send_command):
+        """Take drive samples by direct call instead of the /drive/state subscription.
+
+        For a container that also holds the drive_bridge (nodes/drive_stack.py): the
+        subscription is removed, the returned callable takes each /drive/state message
+        (call it from any thread), and every command is handed to ``send_command``
+        before it is published on /drive/command (which recorders still see).
+        """
+        self.destroy_subscription(self._state_sub)
+        self._state_sub = None
+        self._intra_command = send_command
+        return self._on_state
+
+    def _publish_command(self, msg: Float64MultiArray) -> None:
+        if self._intra_command is not None:
+            self._intra_command(msg)      # the inverter first, the observers after
+        self.cmd_pub.publish(msg)
+
     # -- the loop (one call per drive sample) -----------------------------------
     def _on_state(self, msg: Float64MultiArray) -> None:
+        with self._loop_lock:
+            self._step_sample(msg)
+
+    def _step_sample(self, msg: Float64MultiArray) -> None:
         t0 = time.perf_counter_ns()
         try:
             s = unpack_state(msg)
@@ -216,7 +248,7 @@ class SpeedController(Node):
             self.get_logger().error(f'non-finite measurement at seq {seq:.0f}: command disabled',
                                     throttle_duration_sec=THROTTLE_S)
             self._need_restart = True
-            self.cmd_pub.publish(pack_command(DriveCommand(seq, self._now(), 0.0, 0.0, 0.0)))
+            self._publish_command(pack_command(DriveCommand(seq, self._now(), 0.0, 0.0, 0.0)))
             return
         if self._drive_state != ENABLED:
             # Power stage off: no current flows whatever we command, so the law would
@@ -229,8 +261,8 @@ class SpeedController(Node):
         t1 = time.perf_counter_ns()
         u = self.law.step(meas, self._r)
         t2 = time.perf_counter_ns()
-        self.cmd_pub.publish(pack_command(DriveCommand(seq, self._now(), u.u_d, u.u_q, 1.0),
-                                          self._cmd_msg))
+        self._publish_command(pack_command(DriveCommand(seq, self._now(), u.u_d, u.u_q, 1.0),
+                                           self._cmd_msg))
         t3 = time.perf_counter_ns()
         self.loop_time.add(t3 - t0)
         self.step_time.add(t2 - t1)
@@ -274,6 +306,10 @@ class SpeedController(Node):
 
     # -- stale state (timer, off the loop path) ---------------------------------
     def _check_stale(self) -> None:
+        with self._loop_lock:
+            self._check_stale_locked()
+
+    def _check_stale_locked(self) -> None:
         if self._last_seq is None:
             return                   # nothing received yet: waiting, not a fault
         age = time.monotonic() - self._last_rx
@@ -294,7 +330,9 @@ class SpeedController(Node):
             return                   # never talked to a drive
         if why:
             self.get_logger().info(f'{why}: zero voltage, enable=0')
-        self.cmd_pub.publish(pack_command(DriveCommand(self._last_seq, self._now(), 0.0, 0.0, 0.0)))
+        with self._loop_lock:
+            self._publish_command(pack_command(DriveCommand(self._last_seq, self._now(),
+                                                            0.0, 0.0, 0.0)))
 
     # -- parameters -----------------------------------------------------------
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -319,9 +357,10 @@ class SpeedController(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         old_timeout = self.config.loop.state_timeout
         self.config, self._values = config, values
-        if new_law is not None:
-            self.law.replace(*new_law)    # taken over at the next sample, bumplessly
-        self._r = self._clamp(self._r_raw, count=False)
+        with self._loop_lock:
+            if new_law is not None:
+                self.law.replace(*new_law)    # taken over at the next sample, bumplessly
+            self._r = self._clamp(self._r_raw, count=False)
         if config.loop.state_timeout != old_timeout:
             self._stale_timer.cancel()
             self.destroy_timer(self._stale_timer)

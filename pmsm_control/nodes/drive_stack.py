@@ -1,0 +1,194 @@
+"""drive_stack: speed_controller and drive_bridge (and motor_sim) composed in one process.
+
+    ros2 run pmsm_control drive_stack --ros-args --params-file my_drive.yaml
+    drive_stack [--nodes speed_controller,drive_bridge[,motor_sim]] [--no-intra-process]
+                [--ros-args ...]
+
+The same node classes as the separate executables, composed the way a ROS 2
+component container composes them: one process, one executor for the ROS
+callbacks, each node under its own name with its own parameters (a parameter file
+with sections ``speed_controller:``, ``drive_bridge:``, ``motor_sim:`` configures
+all of them; ``ros2 param set /speed_controller ...`` works as before).
+
+Intra-process (default, when both speed_controller and drive_bridge are in the
+stack): rclpy has no counterpart of rclcpp's ``use_intra_process_comms``, so the
+container wires it. The bridge hands each drive sample to the controller by a
+direct call in its CAN reader thread, and the controller's command goes straight
+back to the bridge and out on the bus: one sample costs no executor wake-up and
+no middleware hop. /drive/state and /drive/command are still published, so
+recorders and tools see exactly what they see between separate processes; but
+the two subscriptions are not created, so another node's /drive/command does not
+reach this drive (``--no-intra-process`` keeps them, and the topics carry the
+loop as between separate processes).
+
+With motor_sim in the stack (simulation), give motor_sim and drive_bridge
+``interface: virtual`` and the same ``channel``: python-can's in-process bus.
+
+SIGINT/SIGTERM stop it in the order that keeps the drive safe: the controller's
+last command (zero voltage, enable=0), the bridge's disable frame, motor_sim (once
+it has taken the disable) stops its clock and writes its figures, then the bridge's
+lifecycle shutdown (disable frame again, bus closed). Bad parameters: one line and
+exit 2. See docs/drive_stack.md.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+
+from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError
+
+NODE_NAMES = ('speed_controller', 'drive_bridge', 'motor_sim')
+DEFAULT_NODES = ('speed_controller', 'drive_bridge')
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):          # one line, exit 2, like every bad input
+        print(f'error: {message}', file=sys.stderr)
+        sys.exit(EXIT_BAD_INPUT)
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = _Parser(prog='drive_stack', description=__doc__.split('\n')[0])
+    p.add_argument('--nodes', default=','.join(DEFAULT_NODES),
+                   help='comma-separated nodes to compose (default: %(default)s; '
+                        f'any of {", ".join(NODE_NAMES)})')
+    p.add_argument('--no-intra-process', action='store_true',
+                   help='connect speed_controller and drive_bridge through the topics')
+    args = p.parse_args(argv)
+    names = [n.strip() for n in args.nodes.split(',') if n.strip()]
+    bad = [n for n in names if n not in NODE_NAMES]
+    if bad or not names or len(set(names)) != len(names):
+        p.error(f'--nodes: expected distinct names from {", ".join(NODE_NAMES)}, '
+                f'got {args.nodes!r}')
+    args.names = names
+    return args
+
+
+class DriveStack:
+    """The composed nodes and their executor (module docstring)."""
+
+    def __init__(self, names: list[str], intra_process: bool = True):
+        # Imported here: each pulls in its own dependencies (numba kernels, python-can).
+        from pmsm_control.nodes.drive_bridge import DriveBridge
+        from pmsm_control.nodes.motor_sim import MotorSim
+        from pmsm_control.nodes.speed_controller import SpeedController
+        self.motor_sim = MotorSim() if 'motor_sim' in names else None
+        self.bridge = DriveBridge() if 'drive_bridge' in names else None
+        self.controller = SpeedController() if 'speed_controller' in names else None
+        self.nodes = [n for n in (self.motor_sim, self.bridge, self.controller) if n is not None]
+        self.intra_process = intra_process and self.bridge is not None and \
+            self.controller is not None
+        if self.intra_process:
+            state_input = self.controller.connect_intra_process(self.bridge.take_command)
+            self.bridge.connect_intra_process(state_input)
+        # One SingleThreadedExecutor: rclpy 7.1.6's EventsExecutor stalls when other
+        # threads publish, and here the CAN reader thread publishes (docs/drive_bridge.md).
+        self.executor = SingleThreadedExecutor()
+        for node in self.nodes:
+            self.executor.add_node(node)
+
+    def start(self) -> str | None:
+        """Bring the bridge up (autostart parameter) and start the inverter clock."""
+        if self.bridge is not None and self.bridge.get_parameter('autostart').value:
+            error = self.bridge.autostart()
+            if error is not None:
+                return error
+        if self.motor_sim is not None:
+            self.motor_sim.start()
+        return None
+
+    def failed(self) -> str | None:
+        ms = self.motor_sim
+        if ms is not None and ms.stop.is_set():
+            return f'motor_sim stopped: {ms.failure or "its clock ended"}'
+        return None
+
+    def spin(self, stop: threading.Event) -> None:
+        while not stop.is_set() and rclpy.ok() and self.failed() is None:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def finish(self, disable_wait: float = 1.0) -> None:
+        """Shut down in the order of the module docstring; every step runs.
+
+        motor_sim stops as soon as it has taken the disable frame, before the bridge's
+        lifecycle shutdown (which takes a few hundred ms: its threads are joined): a
+        lockstep inverter left waiting that long for an answer would count a period
+        without one."""
+        steps = []
+        if self.controller is not None:
+            steps.append(lambda: self.controller.disable_drive('node stopping'))
+        if self.bridge is not None:
+            steps.append(self.bridge.emergency_disable)
+        if self.motor_sim is not None:
+            ms = self.motor_sim
+            if self.bridge is not None:
+                # The disable frame is on the in-process bus: let the inverter take it.
+                steps.append(lambda: _wait_for(lambda: ms.disabled or not ms.thread.is_alive(),
+                                               disable_wait))
+            steps.append(ms.finish)
+        if self.bridge is not None:
+            steps.append(self.bridge.finish)
+        errors = []
+        for step in steps:
+            try:
+                step()
+            except Exception as exc:  # noqa: BLE001 - the next steps must still run
+                errors.append(f'{type(exc).__name__}: {exc}')
+        self.executor.shutdown()
+        for node in self.nodes:
+            node.destroy_node()
+        if errors:
+            print(f'error: while stopping: {"; ".join(errors)}', file=sys.stderr)
+
+
+def _wait_for(cond, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.002)
+
+
+def main(argv=None) -> int:
+    argv = sys.argv if argv is None else argv
+    args = parse_args(remove_ros_args(argv)[1:])
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    # Own signal handling (as each node's main): the disable frames must go out
+    # before rclpy shuts the context down.
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    from pmsm_control.drive_can.bus import BusOpenError
+    try:
+        stack = DriveStack(args.names, intra_process=not args.no_intra_process)
+    except (ConfigError, ParameterException, BusOpenError, ValueError) as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return EXIT_BAD_INPUT
+    code = 0
+    error = stack.start()
+    if error is not None:
+        print(f'error: {error}', file=sys.stderr)
+        code = EXIT_BAD_INPUT
+        stop.set()
+    try:
+        stack.spin(stop)
+        failure = stack.failed()
+        if failure is not None and not stop.is_set():
+            print(f'error: {failure}', file=sys.stderr)
+            code = 1
+    finally:
+        stack.finish()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
