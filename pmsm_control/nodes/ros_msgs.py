@@ -16,6 +16,15 @@ Why the loop QoS is reliable, keep-last 1, volatile (``LOOP_QOS``):
   sample deep), so it costs no queueing delay.
 - volatile: a controller (re)starting must not be handed a sample from the past, and
   a bridge must not apply an old command to the inverter.
+
+The *publishers* of the loop topics use ``LOOP_PUBLISHER_QOS``: the same, but a
+writer history of 1000 samples (1 s at 1 kHz). What a subscriber is handed is set
+by its own depth (the controller's and the bridge's stay 1: the newest sample, no
+queue); the writer's depth only decides how far an observer may fall behind before
+a sample is lost to it. With depth 1 on the writer a recorder that lagged by two
+samples (a lockstep loop running at 1300 periods/s beside it) lost 4 % of
+/drive/state; keep-last never blocks the writer, so the deeper history costs the
+loop nothing.
 """
 from __future__ import annotations
 
@@ -34,9 +43,10 @@ def _qos(depth: int) -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
-LOOP_QOS = _qos(1)          # /drive/state, /drive/command (see module docstring)
+LOOP_QOS = _qos(1)          # /drive/state, /drive/command subscriptions (module docstring)
+LOOP_PUBLISHER_QOS = _qos(1000)  # ... and their publishers (module docstring)
 SETPOINT_QOS = _qos(10)     # /speed_ref, /load_torque: a user's few messages must all arrive
-OPERATOR_QOS = _qos(100)    # /speed, /iq, /id, /d1_hat: plotting tools may lag a little
+OPERATOR_QOS = _qos(1000)   # /speed, /iq, /id, /d1_hat, true state: observers may lag 1 s
 DIAGNOSTICS_QOS = _qos(10)  # /diagnostics: rclpy's default profile, stated explicitly
 
 
