@@ -44,6 +44,7 @@ def start_can_server(port: int) -> subprocess.Popen:
     (('virtual', 'x', True), 'bitrate must be'),
     (('remote', '127.0.0.1:1'), 'URL ws://'),
     (('socketcan', 'nosuchcan7'), "no network interface 'nosuchcan7'"),
+    (('udp_multicast', '239.74.163.2'), 'refused: sends every frame as IP multicast'),
 ])
 def test_bad_parameters_are_named(args, match):
     with pytest.raises(B.BusOpenError, match=match):

@@ -11,7 +11,10 @@ imports python-can. Interfaces used by this package:
   ``python -m can_remote -i virtual -c vcan0 -H 127.0.0.1 -p PORT`` and shares one
   bus among processes (this machine has no SocketCAN).
 
-Any other python-can interface name (pcan, kvaser, slcan, ...) is passed through.
+Any other python-can interface name (pcan, kvaser, slcan, ...) is passed through,
+except ``udp_multicast``: it is no CAN bus but IP multicast onto every network the
+machine is on, which a drive's control traffic must never be (refused, with the
+reason).
 """
 from __future__ import annotations
 
@@ -27,6 +30,11 @@ _ERROR_CLASSES = (
     (0x040, 'bus-off'), (0x080, 'bus error'), (0x100, 'controller restarted'),
 )
 BUS_OFF_FLAG = 0x040
+#: python-can interfaces refused outright, with the reason
+REFUSED_INTERFACES = {
+    'udp_multicast': 'sends every frame as IP multicast onto the network, not onto a CAN bus; '
+                     'use socketcan (vcan0) or remote (python-can-remote on 127.0.0.1)',
+}
 
 
 class BusOpenError(RuntimeError):
@@ -41,6 +49,8 @@ def check_bus_parameters(interface: str, channel: str, bitrate: int,
     USB adapter may appear later; the caller retries the open).
     """
     where = f'interface={interface!r} channel={channel!r}'
+    if interface in REFUSED_INTERFACES:
+        raise BusOpenError(f'{where}: refused: {REFUSED_INTERFACES[interface]}')
     if interface not in can.VALID_INTERFACES:
         raise BusOpenError(f'{where}: unknown python-can interface (known: '
                            f'{", ".join(sorted(can.VALID_INTERFACES))})')
