@@ -133,7 +133,12 @@ class Controller:
             self.d1_prior = -m.n_p * m.Phi * meas.i_q / m.J
 
     def step(self, meas: Measurement, ref: Reference) -> Voltage:
-        """One control period: measurement and reference in, voltage out."""
+        """One control period: measurement and reference in, voltage out.
+
+        With ``delay_compensation`` the kernel gets the state and reference that
+        ``delay.predict`` gives for t_k + Ts (eqs. 1, 5 of the nominal model, from the
+        sample, the command in flight ``held`` and the last d1_hat); otherwise the sample.
+        """
         if self.delay_compensation:
             h = self.held
             i_d, i_q, omega, w, dw, ddw = delay.predict(
