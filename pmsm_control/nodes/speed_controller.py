@@ -149,7 +149,14 @@ class SpeedController(Node):
         self._state_sub = self.create_subscription(Float64MultiArray, STATE_TOPIC,
                                                    self._on_state, LOOP_QOS)
         self.create_subscription(Float64, '/speed_ref', self._on_speed_ref, SETPOINT_QOS)
-        self._stale_timer = self.create_timer(self._check_period(), self._check_stale)
+        # The stale-state watchdog is a plain thread, not an executor timer: at the
+        # default state_timeout it wakes 200 times a second, and each executor wake-up
+        # walks every entity of every node in the process (~0.3 ms of GIL per wake
+        # inside drive_stack, measured); a thread's Event.wait costs microseconds.
+        self._stop_watchdog = threading.Event()
+        self._watchdog = threading.Thread(target=self._watch_state, name='state-watchdog',
+                                          daemon=True)
+        self._watchdog.start()
         self.create_timer(1.0, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
@@ -304,10 +311,25 @@ class SpeedController(Node):
                                       f'= {limit:g} rad/s', throttle_duration_sec=THROTTLE_S)
         return math.copysign(limit, r)
 
-    # -- stale state (timer, off the loop path) ---------------------------------
+    # -- stale state (watchdog thread, off the loop path) ------------------------
+    def _watch_state(self) -> None:
+        while not self._stop_watchdog.wait(self._check_period()):
+            try:
+                self._check_stale()
+            except Exception:  # noqa: BLE001 - context shut down under us at exit
+                if self._stop_watchdog.is_set() or not self.context.ok():
+                    return
+                raise
+
     def _check_stale(self) -> None:
         with self._loop_lock:
             self._check_stale_locked()
+
+    def destroy_node(self):
+        self._stop_watchdog.set()
+        if self._watchdog.is_alive() and self._watchdog is not threading.current_thread():
+            self._watchdog.join(1.0)
+        return super().destroy_node()
 
     def _check_stale_locked(self) -> None:
         if self._last_seq is None:
@@ -355,16 +377,11 @@ class SpeedController(Node):
             self._last_reason = str(exc)
             self.get_logger().warning(f'parameter change rejected: {exc}')
             return SetParametersResult(successful=False, reason=str(exc))
-        old_timeout = self.config.loop.state_timeout
-        self.config, self._values = config, values
+        self.config, self._values = config, values    # the watchdog reads the new timeout
         with self._loop_lock:
             if new_law is not None:
                 self.law.replace(*new_law)    # taken over at the next sample, bumplessly
             self._r = self._clamp(self._r_raw, count=False)
-        if config.loop.state_timeout != old_timeout:
-            self._stale_timer.cancel()
-            self.destroy_timer(self._stale_timer)
-            self._stale_timer = self.create_timer(self._check_period(), self._check_stale)
         self.count['param_changes_applied'] += 1
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{n}={values[n]!r}' for n in sorted(changed)))
