@@ -268,3 +268,13 @@ def test_realtime_applies_commands_with_their_arrival_offset_and_counts_overruns
     bus.t += 2.5e-3             # descheduled: wakes 1.5 ms after the deadline at 2 ms
     loop.period()
     assert loop.missed == 1 and inv.k == 3 and bus.sent[-1].k == 3
+
+
+def test_warm_up_leaves_the_state_untouched():
+    inv = make()
+    inv.command(1.0, 5.0, True)
+    inv.advance()
+    before = (inv.x.copy(), inv.k, inv.state, inv.u, list(inv._pending), inv.commands)
+    inv.warm_up()
+    assert np.array_equal(inv.x, before[0])
+    assert (inv.k, inv.state, inv.u, inv._pending, inv.commands) == before[1:]

@@ -185,6 +185,15 @@ class Inverter:
         self.trips = 0                    # faults latched
 
     # -- configuration ---------------------------------------------------------------
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) the period kernels now, on a scratch
+        state, both gate states: the first ``advance`` would otherwise spend ~1 s in
+        numba, a second a real-time clock would lose (1000 missed periods at 1 kHz)."""
+        x = self.x.copy()
+        for gates_on in (True, False):
+            run_pieces(x, self.p, self.q, gates_on, 0.0, 0.0, 0.0,
+                       self.settings.pwm_period, 0, 1, self.settings.i_trip)
+
     def set_motor(self, motor: MotorParams) -> None:
         """Change the true plant (parameter-variation experiments); state is kept."""
         self.motor = motor

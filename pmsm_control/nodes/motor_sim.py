@@ -146,6 +146,7 @@ class MotorSim(Node):
             raise ConfigError('dbc_file', str(exc)) from None
         self.inverter = Inverter(self._true_motor(self._scales), self.limits, settings)
         self.inverter.load_torque = check_number('load_torque', v['load_torque'])
+        self.inverter.warm_up()       # numba before the clock starts, not in its first period
         self.count = dict(invalid_frames=0, other_frames=0, error_frames=0,
                           command_duplicate=0, command_stale=0, status_frames=0)
         self._counter = CounterTracker()
