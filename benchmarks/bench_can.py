@@ -8,7 +8,8 @@
    alone, the former cantools implementation (benchmarks/cantools_protocol.py,
    same checks; baseline) and a hand-written ``struct`` codec of the same byte
    layout where one exists (baseline, no checks). The bytes are checked to be
-   identical.
+   identical. 2b: DriveLink's Python per sample (two feedback frames handled,
+   one command sent; virtual bus, no ROS) with each of the two.
 3. Frames/s through the python-can-remote server (one sender, one receiver, two
    processes' worth of sockets) beside python-can's in-process ``virtual`` bus.
 4. Loop latency at 1 kHz, measured where it matters, at the inverter: feedback
@@ -161,6 +162,42 @@ def codec_cost(n: int = 20000) -> None:
           '    finiteness) and NamedTuples; codec: the compiled codec alone, tuples; cantools:\n'
           '    the former protocol.py, same checks, same bytes; struct: a hand-written layout\n'
           '    that checks nothing, none for Motion\'s 24-bit speed field)')
+
+
+def link_cost(n: int = 10000) -> None:
+    """DriveLink's Python per 1 kHz sample, without bus I/O or ROS: two feedback frames
+    through the reader's frame handler, one /drive/command through command()."""
+    print(f'\n2b. DriveLink per sample [us]: 2 feedback frames handled + 1 command sent '
+          f'(python-can\n    virtual bus, no ROS), best of 5 rounds of {n // 5}')
+    import can
+
+    from pmsm_control.drive_can.link import DriveLink, LinkConfig
+
+    def cost(protocol) -> float:
+        seqs: list[int] = []
+        link = DriveLink(LinkConfig(interface='virtual', channel='bench_link'), protocol,
+                         on_sample=lambda seq, sample, status, t: seqs.append(seq))
+        # The reader's and the executor's per-sample calls, without their threads.
+        link._try_open()
+        link.forwarding = True
+        status = protocol.encode_status(0, ENABLED, 0, 311.0)
+        link._handle(can.Message(arbitration_id=status[0], data=status[1],
+                                 is_extended_id=False))
+        msgs = [can.Message(arbitration_id=i, data=d, is_extended_id=False)
+                for k in range(256) for i, d in protocol.encode_sample(k, 10.0, 1.0, 0.1, 0.2)]
+        it = iter(range(10 ** 9))
+
+        def one():
+            k = next(it) % 256
+            link._handle(msgs[2 * k])
+            link._handle(msgs[2 * k + 1])
+            assert link.command(float(seqs[-1]), 1.0, 2.0, True) is None
+        t = per_call(one, n)
+        link.stop()
+        return t
+    new, old = cost(proto), cost(legacy)
+    print(f'   protocol.py (compiled codec) {new:6.2f}   cantools (former) {old:6.2f}   '
+          f'{old / new:.1f}x')
 
 
 def throughput(n: int = 5000) -> None:
@@ -354,6 +391,7 @@ def main() -> int:
     args = ap.parse_args()
     bus_load()
     codec_cost()
+    link_cost()
     throughput()
     if args.skip_loop:
         return 0
