@@ -13,6 +13,7 @@ motor_sim:
     pwm_period: 1.0e-4             # s, 10 kHz: a command takes effect at the next PWM update
     watchdog_timeout: 5.0e-3       # s, ENABLED without a valid command this long -> FAULT (command_timeout)
     i_trip: 15.0                   # A, |i_dq| above this -> FAULT (overcurrent); 1.5 x limits.i_max
+    apply_at: next_pwm             # or next_period: every command acts from the next period (one Ts of delay)
     status_period: 0.01            # s, DriveStatus interval (and on every change)
     load_torque: 0.0               # N m, T_L; also /load_torque (std_msgs/Float64)
     plant.R_s_scale: 1.0           # factors on the true plant (the controller keeps nominal)
@@ -27,3 +28,4 @@ motor_sim:
     lockstep.run_until: -1.0       # s, hold before the first sample at or after this time (< 0: never)
     true_state_batch: 50           # rows per /motor_sim/true_state message; 0 = not published
     stats_file: ''                 # JSON with the run's figures, written at exit
+    realtime_priority: 0           # SCHED_FIFO priority of the inverter clock thread (1..99; 0: off)

@@ -278,3 +278,30 @@ def test_warm_up_leaves_the_state_untouched():
     inv.warm_up()
     assert np.array_equal(inv.x, before[0])
     assert (inv.k, inv.state, inv.u, inv._pending, inv.commands) == before[1:]
+
+
+def test_next_period_latch_delays_every_enabling_command_by_one_period():
+    """apply_at='next_period': the command of sample k acts over [t_k+1, t_k+2),
+    wherever in period k it arrived; a disable still acts at the next PWM update."""
+    late = make(apply_at='next_period')
+    ref = make()
+    for inv in (late, ref):
+        inv.command(0.0, 0.0, True)
+        inv.advance()                          # both enabled, zero voltage
+    late.command(0.0, 20.0, True, at=0.0)      # arrives at the sample itself
+    ref.command(0.0, 20.0, True, at=0.0)
+    late.advance()
+    ref.advance()
+    assert late.u_applied == (0.0, 0.0) and ref.u_applied[1] > 0.0
+    before = late.x.copy()
+    late.command(0.0, 20.0, True, at=0.0)     # the next answer, same voltage
+    late.advance()                            # now the first command acts
+    assert late.u_applied[1] > 0.0 and late.x[1] > before[1]
+    late.command(0.0, 0.0, False, at=0.35e-3)  # a disable: at the next PWM update
+    late.advance()
+    assert late.state == DISABLED
+
+
+def test_apply_at_is_validated():
+    with pytest.raises(ConfigError, match='apply_at'):
+        make(apply_at='later')

@@ -23,6 +23,15 @@ One control period [t_k, t_k + Ts) is integrated in PWM-period pieces (10 pieces
   the DC link, which drives the currents to zero (in L |i| / u_max, 0.2 ms at 10 A),
   and the rotor coasts under T_L and friction.
 
+Command timing, ``InverterSettings.apply_at``:
+- ``next_pwm`` (default): as above, a command acts from the first PWM update after
+  it arrives; the delay is the transport latency rounded up to the PWM period.
+- ``next_period``: a synchronous drive's double-buffered update: every enabling
+  command acts from the start of the next control period t_{k+1}, whenever in the
+  period it arrived, so the delay is exactly one period (the offline simulator's
+  ``computation_delay: 1``, DESIGN.md) as long as the transport keeps below Ts. A
+  disable still acts at the next PWM update: turning the gates off does not wait.
+
 States: DISABLED (gates off, waiting for enable), ENABLED (gates on), FAULT (gates
 off, latched). Faults: ``overcurrent`` (|i_dq| > i_trip), ``command_timeout`` (no
 valid command for ``watchdog_timeout`` while ENABLED). A latched fault is cleared
@@ -52,6 +61,9 @@ TWO_PI = 2.0 * math.pi
 _C_LD, _C_LQ, _C_PHI, _C_LDQ, _C_J, _C_B, _C_NP, _C_UMAX = range(8)
 
 
+APPLY_AT = ('next_pwm', 'next_period')
+
+
 @dataclass(frozen=True)
 class InverterSettings:
     """Timing and protection of the simulated inverter (SI)."""
@@ -60,6 +72,7 @@ class InverterSettings:
     pwm_period: float = 1.0e-4        # PWM update interval, 10 kHz switching [s]
     watchdog_timeout: float = 5.0e-3  # ENABLED with no valid command this long -> FAULT [s]
     i_trip: float = 15.0              # |i_dq| above this -> overcurrent FAULT [A]
+    apply_at: str = 'next_pwm'        # 'next_pwm' or 'next_period' (module docstring)
 
     def validate(self, prefix: str = '') -> None:
         check_number(f'{prefix}control_period', self.Ts, minimum=0.0, strict=True)
@@ -67,6 +80,9 @@ class InverterSettings:
         check_number(f'{prefix}watchdog_timeout', self.watchdog_timeout, minimum=0.0,
                      strict=True)
         check_number(f'{prefix}i_trip', self.i_trip, minimum=0.0, strict=True)
+        if self.apply_at not in APPLY_AT:
+            raise ConfigError(f'{prefix}apply_at', f'must be one of {", ".join(APPLY_AT)}, '
+                                                   f'got {self.apply_at!r}')
         n = self.Ts / self.pwm_period
         if abs(n - round(n)) > 1e-6 * n:
             raise ConfigError(f'{prefix}pwm_period',
@@ -220,9 +236,14 @@ class Inverter:
 
         It takes effect at the first PWM update at or after ``at``; one arriving
         after the last update of this period takes effect at the next period's start.
+        With ``apply_at='next_period'`` an enabling command always takes effect at the
+        next period's start.
         """
         s = self.settings
-        piece = max(0, int(math.ceil(at / s.pwm_period - 1e-9)))
+        if enable and s.apply_at == 'next_period':
+            piece = s.pieces                # the next period's first update
+        else:
+            piece = max(0, int(math.ceil(at / s.pwm_period - 1e-9)))
         self._last_command_t = self.t + max(at, 0.0)
         self.commands += 1
         self._pending.append((piece, float(u_d), float(u_q), bool(enable)))

@@ -21,7 +21,9 @@ feedback to receiving the command that answers it.
 Lockstep (``LockstepLoop``): one period per command, as fast as the loop allows,
 deterministic. It sends sample k and waits for the command answering k (``answers
 == k mod 256``, enable = 1); that command holds over the whole period (arrival
-offset 0, the offline simulator's timing) and the period is integrated. Commands
+offset 0, the offline simulator's timing; with the inverter's ``apply_at =
+'next_period'`` over the next one, ``computation_delay: 1``) and the period is
+integrated. Commands
 answering an older sample are ignored. A disable (enable = 0) always acts at once
 but is never taken as the answer: the bridge's own watchdog sends disable frames
 (carrying the newest sample's counter) whenever it holds the drive, and one such
@@ -63,11 +65,15 @@ Receive = Callable[[float], 'ReceivedCommand | None']
 
 class _Loop:
     def __init__(self, inverter: Inverter, send: Send, receive: Receive,
-                 now: Callable[[], float] = time.monotonic):
+                 now: Callable[[], float] = time.monotonic,
+                 on_period: Callable[[InverterSample], None] | None = None):
         self.inverter = inverter
         self._send = send
         self._receive = receive
         self.now = now
+        # called after each integrated period with the sample it started from (also
+        # for periods a late real-time wake-up integrated without sending feedback)
+        self._on_period = on_period
         self._sent_at = [math.nan] * COUNTER_MODULO   # send time by feedback counter
         self.latencies: list[float] = []   # feedback sent -> answering command received [s]
         self.periods = 0                   # periods integrated
@@ -78,6 +84,13 @@ class _Loop:
         self._sent_at[sample.k % COUNTER_MODULO] = self.now()
         self._send(sample)
         return sample
+
+    def _advance(self) -> None:
+        sample = self.inverter.sample() if self._on_period else None
+        self.inverter.advance()
+        self.periods += 1
+        if sample is not None:
+            self._on_period(sample)
 
     def _latency(self, cmd: ReceivedCommand) -> None:
         sent = self._sent_at[cmd.answers % COUNTER_MODULO]
@@ -91,8 +104,9 @@ class LockstepLoop(_Loop):
 
     def __init__(self, inverter: Inverter, send: Send, receive: Receive,
                  resend_timeout: float = 0.1, max_resends: int = 5,
-                 now: Callable[[], float] = time.monotonic):
-        super().__init__(inverter, send, receive, now)
+                 now: Callable[[], float] = time.monotonic,
+                 on_period: Callable[[InverterSample], None] | None = None):
+        super().__init__(inverter, send, receive, now, on_period)
         self.resend_timeout = resend_timeout
         self.max_resends = max_resends
         self.resends = 0                   # samples sent again after a timeout
@@ -132,8 +146,7 @@ class LockstepLoop(_Loop):
                 continue
             self.unanswered += 1
             break
-        self.inverter.advance()
-        self.periods += 1
+        self._advance()
         return True
 
 
@@ -141,8 +154,9 @@ class RealtimeLoop(_Loop):
     """A fixed-rate monotonic deadline loop (module docstring)."""
 
     def __init__(self, inverter: Inverter, send: Send, receive: Receive,
-                 now: Callable[[], float] = time.monotonic):
-        super().__init__(inverter, send, receive, now)
+                 now: Callable[[], float] = time.monotonic,
+                 on_period: Callable[[InverterSample], None] | None = None):
+        super().__init__(inverter, send, receive, now, on_period)
         self.Ts = inverter.settings.Ts
         self.missed = 0                    # periods whose feedback could not be sent in time
         self.lateness: list[float] = []    # wake-up after each deadline [s]
@@ -171,8 +185,7 @@ class RealtimeLoop(_Loop):
         due = 1 + int(late // self.Ts)          # > 1: whole periods slept through
         self.missed += due - 1
         for _ in range(due):
-            self.inverter.advance()
-        self.periods += due
+            self._advance()
         self._t_k += due * self.Ts
         self._send_sample()
         return True
