@@ -13,3 +13,4 @@ drive_bridge:
     reconnect_backoff_min: 0.1   # s before the first reopen of a failed bus
     reconnect_backoff_max: 2.0   # s, longest wait between reopen attempts (doubles)
     diagnostics_period: 1.0      # s between /diagnostics reports (and on every change)
+    realtime_priority: 0         # SCHED_FIFO priority of the CAN reader thread (1..99; 0: off)

@@ -32,10 +32,11 @@ def stack_params(tmp_path, channel: str, **controller) -> str:
     doc = {'motor_sim': {'ros__parameters': {
                'interface': 'virtual', 'channel': channel, 'mode': 'lockstep',
                'lockstep.run_until': 0.0,        # held until the test releases it
+               'realtime_priority': 10,
                'stats_file': str(tmp_path / 'stats.json')}},
            'drive_bridge': {'ros__parameters': {
                'interface': 'virtual', 'channel': channel, 'command_timeout': 1.0,
-               'feedback_timeout': 1.0}},
+               'feedback_timeout': 1.0, 'realtime_priority': 10}},
            'speed_controller': {'ros__parameters': {'state_timeout': 10.0, **controller}}}
     path = tmp_path / 'stack.yaml'
     path.write_text(yaml.safe_dump(doc))
@@ -142,6 +143,9 @@ def test_the_composed_loop_tracks_takes_parameters_and_stops_disabled(spawn, use
     assert rc == 0 and 'Traceback' not in out, out[-3000:]
     stats = json.loads((tmp_path / 'stats.json').read_text())
     assert stats['state'] == 'DISABLED' and stats['unanswered'] == 0, stats
+    # SCHED_FIFO for the clock (and the reader): applied, or refused with the reason
+    assert stats['realtime_priority'] == 10
+    assert stats['priority_error'] is None or 'not permitted' in stats['priority_error']
 
 
 BAD = [
@@ -149,6 +153,9 @@ BAD = [
     (['--nodes', 'drive_bridge,drive_bridge'], [], '--nodes'),
     (['--nodes', NODES], ['-p', 'speed_controller:bntsmc.c1:=-1.0'], 'bntsmc.c1'),
     (['--nodes', NODES], ['-p', 'motor_sim:mode:=fast'], 'mode'),
+    (['--nodes', NODES], ['-p', 'motor_sim:apply_at:=later'], 'apply_at'),
+    (['--nodes', NODES, '--cpu', '4096'], [], '--cpu: CPU 4096 is not available'),
+    (['--nodes', NODES, '--switch-interval', '0'], [], '--switch-interval'),
     (['--nodes', NODES], ['-p', 'drive_bridge:interface:=udp_multicast'], 'multicast'),
 ]
 

@@ -31,6 +31,7 @@ from typing import Callable
 import can
 
 from pmsm_control.drive_can import bus as canbus
+from pmsm_control.realtime import set_thread_priority
 from pmsm_control.drive_can.protocol import (COUNTER_MODULO, FAULT, STATE_NAMES, Command,
                                              CounterError, CounterTracker, Current,
                                              DriveProtocol, FrameLengthError, Motion, Sample,
@@ -52,6 +53,7 @@ class LinkConfig:
     feedback_timeout: float = 0.02       # s
     reconnect_backoff_min: float = 0.1   # s, first wait before reopening the bus
     reconnect_backoff_max: float = 2.0   # s, the wait doubles up to this
+    realtime_priority: int = 0           # SCHED_FIFO priority of the reader thread (0: off)
 
 
 COUNTER_NAMES = (
@@ -110,6 +112,8 @@ class DriveLink:
         self._rx = [(-1, 0, 0.0)] * _RING
         self.latencies: deque[float] = deque(maxlen=_LATENCY_WINDOW)
         self._health = (OK, '')
+        self.priority_error: str | None = None   # why realtime_priority was not applied
+        self._reader_ready = threading.Event()
 
     # ---- life cycle -----------------------------------------------------------------
     def start(self) -> None:
@@ -119,6 +123,7 @@ class DriveLink:
             t = threading.Thread(target=target, name=name, daemon=True)
             t.start()
             self._threads.append(t)
+        self._reader_ready.wait(2.0)          # priority_error is known from here on
 
     def stop(self) -> None:
         """Send a disable frame (if the bus is up), stop the threads, close the bus."""
@@ -248,6 +253,8 @@ class DriveLink:
         self._notify()
 
     def _reader(self) -> None:
+        self.priority_error = set_thread_priority(self.config.realtime_priority)
+        self._reader_ready.set()
         backoff = self.config.reconnect_backoff_min
         while not self._stop.is_set():
             if self._bus is None:

@@ -50,7 +50,7 @@ from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_PUBLISHER_QOS, LO
                                          DriveState, LayoutError, pack_state, unpack_command)
 
 NODE_NAME = 'drive_bridge'
-_BUS_PARAMS = ('interface', 'channel', 'bitrate', 'dbc_file')
+_BUS_PARAMS = ('interface', 'channel', 'bitrate', 'dbc_file', 'realtime_priority')
 _D, _I, _S, _B = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER,
                   ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL)
 
@@ -74,6 +74,9 @@ PARAMETERS = {
                               (0.01, 60.0)),
     'diagnostics_period': (1.0, _D, 's between /diagnostics reports (and on every change)',
                            (0.05, 60.0)),
+    'realtime_priority': (0, _I, 'SCHED_FIFO priority of the CAN reader thread, which also '
+                          'runs the composed controller (1..99, needs root or CAP_SYS_NICE; '
+                          'refused: a warning); 0: normal scheduling', (0, 99)),
 }
 
 
@@ -158,6 +161,8 @@ class DriveBridge(LifecycleNode):
                                                           LOOP_PUBLISHER_QOS)
         self.link = DriveLink(cfg, self.proto, self._on_sample, self._publish_diagnostics)
         self.link.start()
+        if self.link.priority_error:
+            self.get_logger().warning(f'realtime_priority: {self.link.priority_error}')
         if self.link.bus_open:
             self.get_logger().info(f'CAN bus {cfg.interface}:{cfg.channel} open '
                                    f'(DBC {self.proto.path})')
@@ -300,6 +305,9 @@ class DriveBridge(LifecycleNode):
                 values.update(link.counters)
                 values['bus_open'] = link.bus_open
                 values['last_error'] = link.last_error
+                values['realtime_priority'] = (
+                    f"{link.config.realtime_priority} (not applied: {link.priority_error})"
+                    if link.priority_error else link.config.realtime_priority)
                 st = link.status
                 if st is not None:
                     values.update(drive_state=STATE_NAMES.get(st.state, str(st.state)),

@@ -2,7 +2,7 @@
 
     ros2 run pmsm_control drive_stack --ros-args --params-file my_drive.yaml
     drive_stack [--nodes speed_controller,drive_bridge[,motor_sim]] [--no-intra-process]
-                [--ros-args ...]
+                [--cpu N] [--switch-interval S] [--ros-args ...]
 
 The same node classes as the separate executables, composed the way a ROS 2
 component container composes them: one process, one executor for the ROS
@@ -24,6 +24,18 @@ loop as between separate processes).
 With motor_sim in the stack (simulation), give motor_sim and drive_bridge
 ``interface: virtual`` and the same ``channel``: python-can's in-process bus.
 
+``--cpu N`` runs the whole process on CPU N (pmsm_control/realtime.py): the sample
+is handed from thread to thread under the GIL, and across cores every hand-over
+costs more than the work (lockstep: 1308 periods/s unpinned, 3109 pinned, on the
+2-core machine). Pick a CPU nothing else busy runs on (``isolcpus`` on a robot).
+With the nodes' ``realtime_priority`` parameters the CAN reader (which runs the
+controller) and motor_sim's clock get SCHED_FIFO. ``--switch-interval S`` shortens
+how long a thread woken for its deadline waits for the GIL before the holder must
+yield it (real time at 1 kHz in one process: lateness p99 0.99 -> 0.60 ms at 0.5
+ms, one 20 s run each, docs/drive_stack.md). After start-up the garbage collector's
+permanent generation takes everything built so far (gc.freeze), so its full
+passes scan only what the loop allocates.
+
 SIGINT/SIGTERM stop it in the order that keeps the drive safe: the controller's
 last command (zero voltage, enable=0), the bridge's disable frame, motor_sim (once
 it has taken the disable) stops its clock and writes its figures, then the bridge's
@@ -33,6 +45,8 @@ exit 2. See docs/drive_stack.md.
 from __future__ import annotations
 
 import argparse
+import gc
+import math
 import signal
 import sys
 import threading
@@ -45,6 +59,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError
+from pmsm_control.realtime import pin_process
 
 NODE_NAMES = ('speed_controller', 'drive_bridge', 'motor_sim')
 DEFAULT_NODES = ('speed_controller', 'drive_bridge')
@@ -63,7 +78,15 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         f'any of {", ".join(NODE_NAMES)})')
     p.add_argument('--no-intra-process', action='store_true',
                    help='connect speed_controller and drive_bridge through the topics')
+    p.add_argument('--cpu', type=int, help='run the whole process on this CPU (default: '
+                   "wherever the OS schedules it)")
+    p.add_argument('--switch-interval', type=float, metavar='S',
+                   help="CPython's GIL switch interval [s] (default: Python's 0.005); "
+                        'smaller: a thread woken for a deadline waits less for the GIL')
     args = p.parse_args(argv)
+    if args.switch_interval is not None and not (math.isfinite(args.switch_interval) and
+                                                  1e-6 <= args.switch_interval <= 0.1):
+        p.error(f'--switch-interval: must be in 1e-6..0.1 s, got {args.switch_interval:g}')
     names = [n.strip() for n in args.nodes.split(',') if n.strip()]
     bad = [n for n in names if n not in NODE_NAMES]
     if bad or not names or len(set(names)) != len(names):
@@ -164,6 +187,11 @@ def main(argv=None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     # Own signal handling (as each node's main): the disable frames must go out
     # before rclpy shuts the context down.
+    if args.cpu is not None:
+        error = pin_process(args.cpu)
+        if error is not None:
+            print(f'error: --cpu: {error}', file=sys.stderr)
+            return EXIT_BAD_INPUT
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     from pmsm_control.drive_can.bus import BusOpenError
     try:
@@ -173,7 +201,15 @@ def main(argv=None) -> int:
         rclpy.try_shutdown()
         return EXIT_BAD_INPUT
     code = 0
+    # Everything built so far (modules, nodes, numba kernels) is permanent: keep the
+    # garbage collector's full passes, which stop every thread, to what the loop makes.
+    gc.collect()
+    gc.freeze()
+    if args.switch_interval is not None:
+        sys.setswitchinterval(args.switch_interval)
     error = stack.start()
+    if args.cpu is not None:
+        pin_process(args.cpu)        # the threads rclpy and the nodes started meanwhile
     if error is not None:
         print(f'error: {error}', file=sys.stderr)
         code = EXIT_BAD_INPUT

@@ -40,6 +40,7 @@ from pmsm_control.model.inverter import Inverter, InverterSettings
 from pmsm_control.model.params import load_motor_file
 from pmsm_control.model.sim_loop import ROW_FIELDS, LockstepLoop, RealtimeLoop, ReceivedCommand
 from pmsm_control.nodes.ros_msgs import DIAGNOSTICS_QOS, OPERATOR_QOS, SETPOINT_QOS
+from pmsm_control.realtime import MAX_PRIORITY, set_thread_priority
 
 TRUE_STATE_TOPIC = '/motor_sim/true_state'
 RUN_UNTIL_TOPIC = '/motor_sim/run_until'
@@ -49,6 +50,7 @@ TRUE_STATE_FIELDS = ROW_FIELDS
 TRUE_STATE_LABEL = ','.join(TRUE_STATE_FIELDS)
 PLANT_SCALES = ('R_s', 'L_d', 'L_q', 'L', 'Phi', 'J', 'B')
 _STATE_INT = {name: i for i, name in STATE_NAMES.items()}
+DIAGNOSTICS_WINDOW = 5000     # periods the /diagnostics percentiles cover
 
 # name: (default, description, read_only)
 PARAMETERS = {
@@ -62,6 +64,9 @@ PARAMETERS = {
     'pwm_period': (1.0e-4, '[s] PWM update interval; must divide control_period', True),
     'watchdog_timeout': (5.0e-3, '[s] ENABLED with no valid command this long -> FAULT', True),
     'i_trip': (15.0, '[A] |i_dq| above this -> overcurrent FAULT', True),
+    'apply_at': ('next_pwm', 'when a command acts: next_pwm (first PWM update after it '
+                             'arrives) or next_period (start of the next control period: '
+                             'exactly one period of delay, a synchronous drive)', True),
     'status_period': (0.01, '[s] DriveStatus interval (also sent on every change)', True),
     'load_torque': (0.0, '[N m] load torque T_L (also settable on /load_torque)', False),
     **{f'plant.{n}_scale': (1.0, f'factor on the true plant\'s {n} (L: L_d and L_q)', False)
@@ -73,6 +78,9 @@ PARAMETERS = {
                                  'there; also on /motor_sim/run_until', False),
     'true_state_batch': (50, 'rows per /motor_sim/true_state message (0: not published)', True),
     'stats_file': ('', 'JSON file written at exit with the run figures; empty: none', True),
+    'realtime_priority': (0, 'SCHED_FIFO priority of the inverter clock thread, 1..99 (needs '
+                             'root or CAP_SYS_NICE; refused: a warning); 0: normal scheduling',
+                          True),
 }
 
 
@@ -123,7 +131,8 @@ class MotorSim(Node):
         if self.mode not in ('realtime', 'lockstep'):
             raise ConfigError('mode', f'must be realtime or lockstep, got {self.mode!r}')
         settings = InverterSettings(Ts=v['control_period'], pwm_period=v['pwm_period'],
-                                    watchdog_timeout=v['watchdog_timeout'], i_trip=v['i_trip'])
+                                    watchdog_timeout=v['watchdog_timeout'], i_trip=v['i_trip'],
+                                    apply_at=v['apply_at'])
         settings.validate()
         self.Ts = settings.Ts
         status_period = check_number('status_period', v['status_period'], minimum=self.Ts)
@@ -137,6 +146,11 @@ class MotorSim(Node):
         self._run_until = check_number('lockstep.run_until', v['lockstep.run_until'])
         self._batch = v['true_state_batch']
         self._stats_file = v['stats_file']
+        self._priority = v['realtime_priority']
+        if not 0 <= self._priority <= MAX_PRIORITY:
+            raise ConfigError('realtime_priority', f'must be 0..{MAX_PRIORITY}, '
+                                                   f'got {self._priority}')
+        self.priority_error: str | None = None
         self.nominal, self.limits = load_motor_file(v['motor_file'] or package_config('motor.yaml'))
         self._scales = {n: check_number(f'plant.{n}_scale', v[f'plant.{n}_scale'], minimum=0.0,
                                         strict=True) for n in PLANT_SCALES}
@@ -163,9 +177,11 @@ class MotorSim(Node):
         self.bus = open_bus(v['interface'], v['channel'], v['bitrate'])   # BusOpenError
         if self.mode == 'lockstep':
             self.loop = LockstepLoop(self.inverter, self._send, self._receive,
-                                     v['lockstep.resend_timeout'], v['lockstep.max_resends'])
+                                     v['lockstep.resend_timeout'], v['lockstep.max_resends'],
+                                     on_period=self._record)
         else:
-            self.loop = RealtimeLoop(self.inverter, self._send, self._receive)
+            self.loop = RealtimeLoop(self.inverter, self._send, self._receive,
+                                     on_period=self._record)
         self.true_pub = self.create_publisher(Float64MultiArray, TRUE_STATE_TOPIC, OPERATOR_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self.create_subscription(Float64, LOAD_TOPIC, self._on_load, SETPOINT_QOS)
@@ -257,7 +273,10 @@ class MotorSim(Node):
                 self._apply_disable_now()
         if self._deferred_disable and not self.stop.is_set():
             self._deferred_disable = False
-            self.inverter.command(0.0, 0.0, False, at=0.0)
+            # at the update where the next answer acts (that period's start, or the next
+            # one's with apply_at next_period), queued first, so that the answer wins
+            latch = self.Ts if self.inverter.settings.apply_at == 'next_period' else 0.0
+            self.inverter.command(0.0, 0.0, False, at=latch)
 
     def _apply_disable_now(self) -> None:
         self.inverter.command_now(0.0, 0.0, False)
@@ -265,8 +284,10 @@ class MotorSim(Node):
         self._send_status(s.k % 256, _STATE_INT[s.state], fault_bits(s.faults))
 
     def _run(self) -> None:
+        self.priority_error = set_thread_priority(self._priority)
+        if self.priority_error:
+            self.get_logger().warning(f'realtime_priority: {self.priority_error}')
         try:
-            inv = self.inverter
             started = False
             while not self.stop.is_set():
                 if self._gated():
@@ -279,10 +300,8 @@ class MotorSim(Node):
                     if self.mode == 'realtime':
                         self.loop.start()
                     started = True
-                s = inv.sample()
-                if not self.loop.period(self.stop.is_set):
+                if not self.loop.period(self.stop.is_set):   # rows: on_period
                     break
-                self._record(s)
         except Exception as exc:  # noqa: BLE001 - a dead bus ends the node, with the reason
             self.failure = f'{type(exc).__name__}: {exc}'
         finally:
@@ -344,10 +363,13 @@ class MotorSim(Node):
             self.get_logger().info(f'true plant now {motor}')
         return SetParametersResult(successful=True)
 
-    def figures(self) -> dict:
-        """The run's figures (diagnostics, stats_file)."""
+    def figures(self, window: int | None = None) -> dict:
+        """The run's figures (stats_file: the whole run; diagnostics: percentiles over
+        the last ``window`` periods, so that the 1 Hz report costs the same after an
+        hour as after a second: it runs under the GIL beside the real-time clock)."""
         loop, inv = self.loop, self.inverter
-        lat = np.asarray(loop.latencies) if loop.latencies else np.array([math.nan])
+        recent = loop.latencies[-window:] if window else loop.latencies
+        lat = np.asarray(recent) if recent else np.array([math.nan])
         wall = self._t_last - self._t_start     # NaN before the first period
         out = dict(mode=self.mode, k=inv.k, t=inv.t, periods=loop.periods, wall_s=wall,
                    periods_per_s=loop.periods / wall if wall > 0 else math.nan,  # NaN > 0 is False
@@ -357,18 +379,22 @@ class MotorSim(Node):
                    latency_p50_s=float(np.percentile(lat, 50)),
                    latency_p99_s=float(np.percentile(lat, 99)),
                    latency_max_s=float(np.max(lat)), **self.count,
-                   command_counter_resyncs=self._counter.resyncs, failure=self.failure)
+                   command_counter_resyncs=self._counter.resyncs, failure=self.failure,
+                   realtime_priority=self._priority, priority_error=self.priority_error)
         if isinstance(loop, RealtimeLoop):
-            late = np.asarray(loop.lateness) if loop.lateness else np.array([math.nan])
+            recent = loop.lateness[-window:] if window else loop.lateness
+            late = np.asarray(recent) if recent else np.array([math.nan])
             out.update(missed=loop.missed, lateness_p50_s=float(np.percentile(late, 50)),
                        lateness_p99_s=float(np.percentile(late, 99)),
-                       lateness_max_s=float(np.max(late)))
+                       lateness_max_s=float(np.max(late)),
+                       # when the worst wake-up happened, as wall time since the start
+                       lateness_max_at_s=float(np.argmax(late) * self.Ts) if recent else math.nan)
         else:
             out.update(resends=loop.resends, unanswered=loop.unanswered)
         return out
 
     def _publish_diagnostics(self) -> None:
-        f = self.figures()
+        f = self.figures(window=DIAGNOSTICS_WINDOW)
         level = DiagnosticStatus.OK
         if f['state'] == 'FAULT' or f['failure']:
             level = DiagnosticStatus.ERROR
