@@ -67,10 +67,14 @@ PROCESSES = {'inproc': {'drive_stack', 'mcap_recorder'},
                         'mcap_recorder'}}
 
 
-@pytest.mark.parametrize('transport', ['inproc', 'remote'])
-def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, transport):
+@pytest.mark.parametrize('transport,scenario', [
+    ('inproc', 'load_step_600'), ('remote', 'load_step_600'),
+    # one period of computation delay: motor_sim apply_at next_period, the controller's
+    # predictor on, against the offline simulator with the same delay and predictor
+    ('inproc', 'load_step_600_delayed')])
+def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, transport, scenario):
     out = tmp_path / 'run'
-    r = run_closed_loop(ros_env, '--scenario', 'load_step_600', '--mode', 'lockstep',
+    r = run_closed_loop(ros_env, '--scenario', scenario, '--mode', 'lockstep',
                         '--transport', transport,
                         '--out', str(out), '--stall-timeout', '120')   # a loaded CI machine
     assert r.returncode == 0, r.stderr[-3000:]
@@ -86,7 +90,7 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, trans
         a, b = m_loop[key], m_off[key]
         assert (a is None) == (b is None), key
         if a is not None:
-            assert abs(a - b) <= (0.002 if key.endswith('_s') else 0.2), (key, a, b)
+            assert abs(a - b) <= (0.002 + 1e-9 if key.endswith('_s') else 0.2), (key, a, b)
     # the trace has the offline simulator's columns, and the load acts where planned
     trace = np.genfromtxt(out / 'trace.csv', delimiter=',', names=True)
     assert tuple(trace.dtype.names) == TRACE_COLUMNS
@@ -96,6 +100,7 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, trans
     assert doc['drive_disabled_at_end'] is True
     assert doc['motor_sim']['unanswered'] == 0
     assert doc['transport'] == transport
+    assert doc['computation_delay'] == (1 if scenario.endswith('_delayed') else 0)
     assert set(doc['exit_codes']) == PROCESSES[transport]
     assert all(code == 0 for code in doc['exit_codes'].values()), doc['exit_codes']
     bags = list((out / 'log').glob('*.mcap'))
@@ -122,7 +127,7 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, trans
         a, b = m_log[key], m_off[key]
         assert (a is None) == (b is None), key
         if a is not None:   # the log holds the CAN-quantised, measured speed
-            assert abs(a - b) <= (0.002 if key.endswith('_s') else 0.2), (key, a, b)
+            assert abs(a - b) <= (0.002 + 1e-9 if key.endswith('_s') else 0.2), (key, a, b)
 
 
 @pytest.mark.parametrize('transport,victim_name', [('inproc', 'drive_stack'),
@@ -177,6 +182,8 @@ BAD = [
     (['--mode', 'fast'], '--mode'),
     (['--transport', 'udp_multicast'], '--transport'),
     (['--stall-timeout', '0'], '--stall-timeout'),
+    (['--cpu', 'fast'], '--cpu'),
+    (['--realtime-priority', '100'], '--realtime-priority'),
 ]
 
 

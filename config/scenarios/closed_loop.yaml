@@ -10,6 +10,11 @@ scenarios:
     description: start to 600 r/min, 3 N m load applied at 0.6 s and removed at 1.1 s
     speed_ref: [[0.0, 62.831853]]          # 600 r/min
     load_torque: [[0.0, 0.0], [0.6, 3.0], [1.1, 0.0]]
+  - name: load_step_600_delayed
+    description: load_step_600 with one period of computation delay (a synchronous drive; the controller's one-step predictor on)
+    computation_delay: 1
+    speed_ref: [[0.0, 62.831853]]
+    load_torque: [[0.0, 0.0], [0.6, 3.0], [1.1, 0.0]]
   - name: step_600
     description: start to 600 r/min under 0.5 N m
     duration: 1.0

@@ -2,7 +2,8 @@
 
     make demo        # = tools/run-local install/pmsm_control/lib/pmsm_control/closed_loop
     closed_loop [--scenarios FILE] [--scenario NAME] [--mode lockstep|realtime]
-                [--transport inproc|remote] [--out DIR]
+                [--transport inproc|remote] [--cpu auto|none|N] [--realtime-priority P]
+                [--out DIR]
 
 It starts the installed nodes with this process's environment plus
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: with ``--transport inproc`` (default)
@@ -42,6 +43,7 @@ from pmsm_control.nodes.bringup import Bringup, BringupError, child_env
 NODES = ('motor_sim', 'drive_bridge', 'speed_controller')
 TRANSPORTS = ('inproc', 'remote')
 VIRTUAL_CHANNEL = 'closed_loop'      # python-can virtual bus inside the drive_stack process
+REALTIME_SWITCH_INTERVAL = 0.0005    # s, drive_stack's GIL switch interval in real time
 RECORDED = ['/speed_ref', '/load_torque', '/drive/state', '/drive/command', '/speed', '/iq',
             '/id', '/d1_hat', '/diagnostics', '/motor_sim/true_state']
 DEFAULT_SCENARIO = 'load_step_600'
@@ -67,6 +69,13 @@ def parse_args(argv):
                    help='inproc: the three nodes composed in one drive_stack process on '
                         "python-can's virtual bus; remote: one process per node over "
                         'python-can-remote (default: %(default)s)')
+    p.add_argument('--cpu', default='auto',
+                   help="inproc: the CPU drive_stack runs on ('auto': the highest of this "
+                        "process's CPUs if it has several; 'none': not pinned; or a number)")
+    p.add_argument('--realtime-priority', type=int, default=50,
+                   help='realtime mode: SCHED_FIFO priority of the inverter clock and the CAN '
+                        'reader (0: off; refused without root/CAP_SYS_NICE: a warning in the '
+                        'node log) (default: %(default)s)')
     p.add_argument('--out', type=Path, help='output directory (default: out/closed_loop-<time>)')
     p.add_argument('--controller', default='bntsmc_ftdo', help='control law (default: %(default)s)')
     p.add_argument('--gains', help='gains file (default: config/controllers.yaml)')
@@ -103,9 +112,34 @@ class Setup:
 
         self.mode = args.mode
         self.transport = args.transport
+        from pmsm_control.realtime import MAX_PRIORITY, default_cpu
+        if args.cpu == 'auto':
+            self.cpu = default_cpu()
+        elif args.cpu == 'none':
+            self.cpu = None
+        else:
+            try:
+                self.cpu = int(args.cpu)
+            except ValueError:
+                raise ConfigError('--cpu', f"must be auto, none or a CPU number, got {args.cpu!r}") \
+                    from None
+        if not 0 <= args.realtime_priority <= MAX_PRIORITY:
+            raise ConfigError('--realtime-priority', f'must be 0..{MAX_PRIORITY}, '
+                                                     f'got {args.realtime_priority}')
+        self.priority = args.realtime_priority if args.mode == 'realtime' else 0
         self.scen_file = Path(args.scenarios) if args.scenarios else \
             package_config('scenarios/closed_loop.yaml')
-        self.scenario = select(load_scenarios(self.scen_file), [args.scenario])[0]
+        scenario = select(load_scenarios(self.scen_file), [args.scenario])[0]
+        # Command timing. Real time: a synchronous drive's (motor_sim apply_at
+        # next_period): whatever the transport's latency below Ts, every command acts
+        # one period after its sample, and the controller's one-step predictor
+        # compensates (docs/control.md). Lockstep: the scenario's computation_delay.
+        # The offline run for the comparison gets the same delay and predictor.
+        self.delay = 1 if args.mode == 'realtime' else scenario.computation_delay
+        from pmsm_control.experiments.loop_compare import PREROLL
+        # the pre-roll's enable acts one period later with the delay: one sample more
+        self.k0 = PREROLL + self.delay
+        self.scenario = dataclasses.replace(scenario, computation_delay=self.delay)
         self.gains_file = Path(args.gains) if args.gains else package_config('controllers.yaml')
         self.motor_file = Path(args.motor) if args.motor else package_config('motor.yaml')
         self.gains = load_gains_file(self.gains_file)
@@ -113,7 +147,7 @@ class Setup:
         self.cls = controller_class(args.controller)
         self.Ts = self.scenario.control_period
         self.controller = make_controller(args.controller, self.gains, self.motor, self.limits,
-                                          self.Ts)
+                                          self.Ts, delay_compensation=bool(self.delay))
         shaper = self.gains.get('shaper') or ShaperGains()
         self.shaper_tau = shaper.tau
         self.true_motor = true_motor(self.motor, self.scenario)
@@ -141,7 +175,11 @@ class Setup:
         for name, factor in sc.plant.items():
             motor_sim[f'plant.{name}_scale'] = float(factor)
         bridge = dict(bus)
+        if self.priority:
+            motor_sim['realtime_priority'] = bridge['realtime_priority'] = self.priority
+        motor_sim['apply_at'] = 'next_period' if self.delay else 'next_pwm'
         ctrl = {'controller': self.cls.name or self.controller.name, 'control_period': self.Ts,
+                'delay_compensation': bool(self.delay),
                 'shaper.tau': float(self.shaper_tau)}
         if lock:
             # Wall-clock watchdogs mean nothing while the simulated clock holds.
@@ -307,10 +345,10 @@ def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
              stall_timeout: float) -> float:
     """Drive the scenario through the running nodes; returns the wall time of the run.
 
-    First the pre-roll (loop_compare.PREROLL samples at rest, speed_ref 0, no load:
+    First the pre-roll (setup.k0 = loop_compare.PREROLL + delay samples at rest, speed_ref 0, no load:
     the drive gets enabled), then the scenario from motor_sim's sample k0.
     """
-    from pmsm_control.experiments.loop_compare import PREROLL, Segment, segments
+    from pmsm_control.experiments.loop_compare import Segment, segments
 
     state = {'missing': []}
 
@@ -319,7 +357,7 @@ def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
         return not state['missing']
     _wait(up, startup_timeout, lambda: f'nodes did not come up within {startup_timeout:g} s '
           f"(still waiting for: {'; '.join(state['missing'])})", b)
-    Ts, n, k0 = setup.Ts, setup.scenario.steps, PREROLL
+    Ts, n, k0 = setup.Ts, setup.scenario.steps, setup.k0
     lock = setup.mode == 'lockstep'
     # motor_sim sample numbers: the pre-roll, then the scenario shifted by k0
     plan = [Segment(0, k0, 0.0, 0.0)] + [Segment(g.k_start + k0, g.k_end + k0, g.speed_ref,
@@ -383,7 +421,7 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
     from pmsm_control.experiments.simulate import COL, simulate
 
     sc, out = setup.scenario, setup.out
-    trace, notes = assemble_trace(drv_rows, d1_hat, sc)
+    trace, notes = assemble_trace(drv_rows, d1_hat, sc, k0=setup.k0)
     offline = simulate(sc, setup.controller, setup.motor, setup.limits, setup.shaper_tau).trace
 
     def metrics(tr):
@@ -409,7 +447,8 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
     if bags:
         files['MCAP log'] = ', '.join(str(p) for p in bags)
     doc = {'scenario': sc.name, 'description': sc.description, 'mode': setup.mode,
-           'transport': setup.transport,
+           'transport': setup.transport, 'cpu': setup.cpu, 'realtime_priority': setup.priority,
+           'computation_delay': setup.delay,
            'controller': setup.controller.name, 'control_period': setup.Ts,
            'samples': int(len(trace)), 'wall_s': wall,
            'periods_per_s': len(trace) / wall if wall > 0 else math.nan,
@@ -442,7 +481,10 @@ def start_nodes(setup: Setup, b: Bringup) -> None:
         stack = {}
         for name in NODES:
             stack.update(docs.pop(name))
-        b.start('drive_stack', '--nodes', ','.join(NODES), '--ros-args', '--params-file',
+        opts = [] if setup.cpu is None else ['--cpu', str(setup.cpu)]
+        if setup.mode == 'realtime':
+            opts += ['--switch-interval', str(REALTIME_SWITCH_INTERVAL)]
+        b.start('drive_stack', '--nodes', ','.join(NODES), *opts, '--ros-args', '--params-file',
                 write('drive_stack', stack))
     for name, doc in docs.items():
         b.start(name, '--ros-args', '--params-file', write(name, doc))
@@ -463,6 +505,13 @@ def main(argv=None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     env = child_env({'ROS_LOG_DIR': str((setup.out / 'logs' / 'ros').resolve())})
+    # This process only (the nodes keep Fast DDS's defaults): a 5 ms heartbeat, so that
+    # a breakpoint's acknowledgement takes milliseconds, not the default 3 s (the file
+    # says why). A profile the user chose is left alone.
+    if 'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ:
+        from pmsm_control.nodes.motor_sim import package_config
+        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(
+            package_config('fastdds_closed_loop_driver.xml'))
     drv = None
     try:
         with Bringup(setup.out / 'logs', env) as b:
