@@ -9,7 +9,10 @@ One invocation measures, in this order and on this machine:
 1. baseline: a bare python-can-remote frame round trip between two processes (this
    one sends an 8-byte frame, an echo process sends it back), p50/p99, and the
    round trips per second back to back: the floor under both loop figures;
-2. real time: closed_loop --mode realtime for ``--duration`` s at 1 kHz: missed
+2. real time: closed_loop --mode realtime for ``--duration`` s at 1 kHz, the main
+   job's default wiring (drive_stack: the three nodes in one process on python-can's
+   virtual bus, pinned to one CPU, SCHED_FIFO 50 for the inverter clock and the CAN
+   reader, motor_sim apply_at next_period with the controller's predictor): missed
    cycles of motor_sim's deadline clock (target 0), wake-up lateness, and the
    feedback-to-command latency measured at motor_sim (feedback frames sent ->
    answering DriveCommand received, target p99 <= 1 ms); the CAN bus load it put on
@@ -17,7 +20,10 @@ One invocation measures, in this order and on this machine:
    DBC's nominal load (protocol.bus_load);
 3. lockstep: closed_loop --mode lockstep for ``--lockstep-duration`` simulated s:
    periods per second through the full path (motor_sim -> CAN -> drive_bridge ->
-   ROS -> speed_controller -> ROS -> drive_bridge -> CAN -> motor_sim; target >= 2000).
+   speed_controller -> drive_bridge -> CAN -> motor_sim, every loop topic published;
+   target >= 2000), for the default wiring and, as baselines in the same run, the
+   same process unpinned (--cpu none) and one process per node over
+   python-can-remote (--transport remote).
 
 Absolute times depend on the machine and its load (the figures say how loaded it
 was); the ratios to the baseline are what carries over.
@@ -89,7 +95,7 @@ def baseline(tmp: Path, n: int = 3000) -> dict:
             'round_trips_per_s': n / t_all}
 
 
-def closed_loop(tmp: Path, mode: str, duration: float, name: str) -> dict:
+def closed_loop(tmp: Path, mode: str, duration: float, name: str, *extra: str) -> dict:
     """One closed_loop run of a constant-speed scenario with a load step; its report."""
     scen = tmp / f'{name}.yaml'
     scen.write_text(
@@ -101,7 +107,7 @@ def closed_loop(tmp: Path, mode: str, duration: float, name: str) -> dict:
     t0 = time.perf_counter()
     r = subprocess.run([str(executable_dir() / 'closed_loop'), '--scenarios', str(scen),
                         '--scenario', name, '--mode', mode, '--out', str(out), '--no-record',
-                        '--stall-timeout', '60'],
+                        '--stall-timeout', '60', *extra],
                        capture_output=True, text=True, env=child_env(),
                        timeout=duration * 20 + 300)
     if r.returncode != 0:
@@ -159,16 +165,25 @@ def main() -> int:
                   f"{','.join(s['faults']) or 'none'}, trips {s['trips']}")
             print(f'realtime  measured bus load: {100 * bus_load(s, proto):.1f} %')
         if not args.skip_lockstep:
-            ls = closed_loop(tmp, 'lockstep', args.lockstep_duration, 'bench_lockstep')
-            s = ls['motor_sim']
-            print(f"lockstep  {s['periods']} periods in {s['wall_s']:.2f} s: "
-                  f"{s['periods_per_s']:.0f} periods/s through the full path (target >= 2000) = "
-                  f"{s['periods_per_s'] / base['round_trips_per_s']:.2f} x the bare "
-                  f"round-trip rate")
-            print(f"lockstep  feedback -> command latency p50 {1e3 * s['latency_p50_s']:.3f} ms, "
-                  f"p99 {1e3 * s['latency_p99_s']:.3f} ms; resends {s['resends']}, periods "
-                  f"without an answer {s['unanswered']}; speed vs offline RMS "
-                  f"{ls['comparison']['speed_rms']:.2g} rad/s")
+            rates = {}
+            for label, extra in (('drive_stack, pinned (default)', ()),
+                                 ('drive_stack, unpinned', ('--cpu', 'none')),
+                                 ('one process per node, python-can-remote',
+                                  ('--transport', 'remote'))):
+                name = 'bench_lockstep_' + str(len(rates))
+                ls = closed_loop(tmp, 'lockstep', args.lockstep_duration, name, *extra)
+                s = ls['motor_sim']
+                rates[label] = s['periods_per_s']
+                print(f"lockstep  {label}: {s['periods']} periods in {s['wall_s']:.2f} s: "
+                      f"{s['periods_per_s']:.0f} periods/s through the full path"
+                      + (' (target >= 2000)' if not extra else ''))
+                print(f"lockstep    feedback -> command latency p50 "
+                      f"{1e3 * s['latency_p50_s']:.3f} ms, p99 {1e3 * s['latency_p99_s']:.3f} ms; "
+                      f"resends {s['resends']}, periods without an answer {s['unanswered']}; "
+                      f"speed vs offline RMS {ls['comparison']['speed_rms']:.2g} rad/s")
+            first = next(iter(rates.values()))
+            print('lockstep  default wiring = ' + ', '.join(
+                f'{first / r:.1f} x {label}' for label, r in list(rates.items())[1:]))
     print(f'load average after: {os.getloadavg()[0]:.2f}')
     return 0
 
