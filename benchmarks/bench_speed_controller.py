@@ -24,11 +24,11 @@ Lost samples (a state with no command) and the node's seq gaps are printed too.
 Figures depend on the machine's load: compare ratios, not absolute times.
 
 The final speed is printed only as a sanity line, not as a control figure: this
-driver applies the newest command at the next period (a full period of delay) and
-holds the previous one when an answer is lost. Offline, BNTSMC+FTDO with the paper's
-gains at Ts = 1 ms loses the speed with one period of delay (the lockstep test and
-motor_sim, which applies a command at the next 0.1 ms PWM update, do not have it),
-so on a loaded machine the simulated motor here may run away; latency is unaffected.
+driver applies the newest command at the next period (a full period of delay, like
+motor_sim's apply_at next_period) and holds the previous one when an answer is lost;
+the node runs with delay_compensation on, which is what such a drive needs (without
+it BNTSMC+FTDO with the paper's gains at Ts = 1 ms loses the speed, docs/control.md).
+A lost answer still breaks the predictor's assumption for that period.
 """
 from __future__ import annotations
 
@@ -235,7 +235,8 @@ def main() -> int:
     try:
         drv, diag = run_phase(
             [str(exe), '--ros-args', '-p', f'controller:={args.controller}',
-             '-p', f'control_period:={1.0 / args.rate!r}', '-p', 'state_timeout:=1.0'],
+             '-p', f'control_period:={1.0 / args.rate!r}', '-p', 'state_timeout:=1.0',
+             '-p', 'delay_compensation:=true'],
             tmp, args.rate, n, echo=False)
         echo_drv, _ = run_phase([sys.executable, __file__, '--echo'], tmp, args.rate, n, echo=True)
     except RuntimeError as exc:
