@@ -40,7 +40,7 @@ from pmsm_control.drive_can.protocol import (COUNTER_MODULO, FAULT, STATE_NAMES,
 
 OK, WARN, ERROR = 0, 1, 2          # diagnostic_msgs/DiagnosticStatus levels
 _RX_POLL = 0.05                    # s, reader wakes at least this often to see stop()
-_LATENCY_WINDOW = 5000             # latencies kept for the percentiles
+_LATENCY_WINDOW = 1000             # latencies kept for the percentiles (1 s at 1 kHz)
 _RING = 1024                       # reception times kept, indexed by seq
 
 

@@ -50,7 +50,7 @@ TRUE_STATE_FIELDS = ROW_FIELDS
 TRUE_STATE_LABEL = ','.join(TRUE_STATE_FIELDS)
 PLANT_SCALES = ('R_s', 'L_d', 'L_q', 'L', 'Phi', 'J', 'B')
 _STATE_INT = {name: i for i, name in STATE_NAMES.items()}
-DIAGNOSTICS_WINDOW = 5000     # periods the /diagnostics percentiles cover
+DIAGNOSTICS_WINDOW = 1000     # periods the /diagnostics percentiles cover (1 s at 1 kHz)
 
 # name: (default, description, read_only)
 PARAMETERS = {
@@ -370,25 +370,28 @@ class MotorSim(Node):
         loop, inv = self.loop, self.inverter
         recent = loop.latencies[-window:] if window else loop.latencies
         lat = np.asarray(recent) if recent else np.array([math.nan])
+        lat_p50, lat_p99 = np.percentile(lat, [50, 99])     # one partition for both
         wall = self._t_last - self._t_start     # NaN before the first period
         out = dict(mode=self.mode, k=inv.k, t=inv.t, periods=loop.periods, wall_s=wall,
                    periods_per_s=loop.periods / wall if wall > 0 else math.nan,  # NaN > 0 is False
                    state=inv.state, faults=sorted(inv.faults), trips=inv.trips,
                    commands=inv.commands, stale_answers=loop.stale,
                    latency_n=len(loop.latencies),
-                   latency_p50_s=float(np.percentile(lat, 50)),
-                   latency_p99_s=float(np.percentile(lat, 99)),
+                   latency_p50_s=float(lat_p50), latency_p99_s=float(lat_p99),
                    latency_max_s=float(np.max(lat)), **self.count,
                    command_counter_resyncs=self._counter.resyncs, failure=self.failure,
                    realtime_priority=self._priority, priority_error=self.priority_error)
         if isinstance(loop, RealtimeLoop):
             recent = loop.lateness[-window:] if window else loop.lateness
             late = np.asarray(recent) if recent else np.array([math.nan])
-            out.update(missed=loop.missed, lateness_p50_s=float(np.percentile(late, 50)),
-                       lateness_p99_s=float(np.percentile(late, 99)),
-                       lateness_max_s=float(np.max(late)),
-                       # when the worst wake-up happened, as wall time since the start
-                       lateness_max_at_s=float(np.argmax(late) * self.Ts) if recent else math.nan)
+            late_p50, late_p99 = np.percentile(late, [50, 99])
+            out.update(missed=loop.missed, lateness_p50_s=float(late_p50),
+                       lateness_p99_s=float(late_p99),
+                       lateness_max_s=float(np.max(late)))
+            if window is None and recent:
+                # when the worst wake-up happened: wake-ups before it x Ts, so a lower
+                # bound of the time since the start (missed periods are not counted)
+                out['lateness_max_after_s'] = float(np.argmax(late) * self.Ts)
         else:
             out.update(resends=loop.resends, unanswered=loop.unanswered)
         return out

@@ -92,13 +92,16 @@ class TimeStats:
         w = self.window[:n]
         return float(np.median(w)) / 1e3, float(w.max()) / 1e3
 
-    def total_us(self, q: float) -> float:
-        """Quantile q of every duration since start [us], to the 1 us bin (bin centre)."""
-        total = int(self.hist.sum())
+    def total_us(self, *q: float) -> list[float]:
+        """Quantiles ``q`` of every duration since start [us], to the 1 us bin (bin
+        centre). One pass over the histogram for all of them: the diagnostics run
+        under the GIL beside the loop (inside drive_stack, beside the inverter clock)."""
+        cum = np.cumsum(self.hist)
+        total = int(cum[-1])
         if total == 0:
-            return math.nan
-        k = int(np.searchsorted(np.cumsum(self.hist), q * total, side='left'))
-        return k + 0.5
+            return [math.nan] * len(q)
+        k = np.searchsorted(cum, np.asarray(q) * total, side='left')
+        return [int(i) + 0.5 for i in k]
 
 
 class SpeedController(Node):
@@ -391,6 +394,8 @@ class SpeedController(Node):
     def _publish_diagnostics(self) -> None:
         lp50, lmax = self.loop_time.window_us()
         sp50, smax = self.step_time.window_us()
+        ltp50, ltp99 = self.loop_time.total_us(0.5, 0.99)
+        stp50, stp99 = self.step_time.total_us(0.5, 0.99)
         if self._last_seq is None:
             level, state = DiagnosticStatus.WARN, 'waiting'
         elif self._stale:
@@ -407,10 +412,8 @@ class SpeedController(Node):
             setpoint=self._r, shaped_reference=self.law.reference.w,
             loop_time_p50_us=lp50, loop_time_max_us=lmax,
             step_time_p50_us=sp50, step_time_max_us=smax,
-            loop_time_total_p50_us=self.loop_time.total_us(0.5),
-            loop_time_total_p99_us=self.loop_time.total_us(0.99),
-            step_time_total_p50_us=self.step_time.total_us(0.5),
-            step_time_total_p99_us=self.step_time.total_us(0.99),
+            loop_time_total_p50_us=ltp50, loop_time_total_p99_us=ltp99,
+            step_time_total_p50_us=stp50, step_time_total_p99_us=stp99,
             drive_state=STATE_NAMES.get(self._drive_state, str(self._drive_state)),
             drive_faults=','.join(fault_names(self._faults)),
             last_rejection=self._last_reason)
