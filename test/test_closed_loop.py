@@ -199,3 +199,28 @@ def test_bad_arguments_are_one_line_exit_2(ros_env, tmp_path):
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert len(lines) == 1 and lines[0].startswith('error:') and text in lines[0], err
         assert not out.exists()
+
+
+def test_realtime_mode_runs_as_a_synchronous_drive_and_reports(ros_env, tmp_path):
+    """Real time through the default wiring: what it must do on any machine (the
+    timing figures are bench_closed_loop.py's, not a test's): run the scenario on
+    the wall clock, with one period of delay and the predictor, stop everything
+    and say in the report what happened."""
+    out = tmp_path / 'run'
+    r = run_closed_loop(ros_env, '--scenario', 'step_600', '--mode', 'realtime', '--no-record',
+                        '--out', str(out), '--stall-timeout', '120')
+    assert r.returncode == 0, r.stderr[-3000:]
+    doc = json.loads((out / 'report.json').read_text())
+    assert (doc['mode'], doc['transport'], doc['computation_delay']) == ('realtime', 'inproc', 1)
+    assert set(doc['exit_codes']) == {'drive_stack'} and doc['exit_codes']['drive_stack'] == 0
+    stats = doc['motor_sim']
+    assert stats['mode'] == 'realtime' and stats['periods'] >= 1000
+    assert stats['realtime_priority'] == 50
+    assert stats['priority_error'] is None or 'not permitted' in stats['priority_error']
+    params = (out / 'params' / 'drive_stack.yaml').read_text()
+    assert 'apply_at: next_period' in params and 'delay_compensation: true' in params
+    # a machine that cannot keep up says so in the report instead of failing silently
+    if not doc['drive_disabled_at_end']:
+        assert any('tripped' in n or 'drive state at the end' in n for n in doc['notes'])
+    if stats['missed']:
+        assert any('missed' in n for n in doc['notes'])
