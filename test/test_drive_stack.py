@@ -21,8 +21,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from conftest import wait_for
 from pmsm_control.drive_interface import COMMAND_TOPIC, STATE_TOPIC
-from pmsm_control.nodes.ros_msgs import (LOOP_QOS, OPERATOR_QOS, SETPOINT_QOS, unpack_command,
-                                         unpack_state)
+from pmsm_control.nodes.ros_msgs import OPERATOR_QOS, SETPOINT_QOS, unpack_command, unpack_state
 
 NODES = 'motor_sim,drive_bridge,speed_controller'
 
@@ -64,7 +63,7 @@ class User:
         self.run_until = self.node.create_publisher(Float64, '/motor_sim/run_until',
                                                     SETPOINT_QOS)
         self.speed, self.states, self.commands = [], [], []
-        deep = OPERATOR_QOS
+        deep = OPERATOR_QOS          # keep-last 1000: every loop message, none dropped
         self.node.create_subscription(Float64, '/speed', lambda m: self.speed.append(m.data),
                                       deep)
         self.node.create_subscription(Float64MultiArray, STATE_TOPIC,
