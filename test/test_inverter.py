@@ -305,3 +305,42 @@ def test_next_period_latch_delays_every_enabling_command_by_one_period():
 def test_apply_at_is_validated():
     with pytest.raises(ConfigError, match='apply_at'):
         make(apply_at='later')
+
+
+def test_next_period_command_that_missed_its_latch_acts_at_the_next_pwm_update():
+    inv = make(apply_at='next_period')
+    inv.command(0.0, 0.0, True)
+    inv.advance()
+    inv.advance()                               # enabled, zero voltage
+    inv.command(0.0, 20.0, True, at=0.35e-3, late=True)
+    inv.advance()
+    assert inv.u_applied[1] > 0.0               # within this period (from 0.4 ms)
+    on_time = make(apply_at='next_period')
+    on_time.command(0.0, 0.0, True)
+    on_time.advance()
+    on_time.advance()
+    on_time.command(0.0, 20.0, True, at=0.35e-3)
+    on_time.advance()
+    assert on_time.u_applied == (0.0, 0.0)      # the next period
+
+
+def test_realtime_loop_marks_an_answer_to_an_older_sample_late():
+    inv = make(apply_at='next_period')
+    got = []
+    orig = inv.command
+    inv.command = lambda *a, **kw: (got.append(kw.get('late')), orig(*a, **kw))[1]
+    t = [0.0]
+    queue = []
+
+    def receive(timeout):
+        if queue:
+            return queue.pop(0)
+        t[0] += timeout                            # nothing came: the wait ran out
+        return None
+    loop = RealtimeLoop(inv, lambda s: None, receive, now=lambda: t[0])
+    loop.start()                                   # sample 0 sent
+    loop.period()                                  # period 0 -> sample 1 sent
+    queue.append(ReceivedCommand(1, 0.0, 5.0, True, t[0]))   # answers sample 1: on time
+    queue.append(ReceivedCommand(0, 0.0, 5.0, True, t[0]))   # answers sample 0: late
+    loop.period()
+    assert got == [False, True]

@@ -30,7 +30,9 @@ Command timing, ``InverterSettings.apply_at``:
   command acts from the start of the next control period t_{k+1}, whenever in the
   period it arrived, so the delay is exactly one period (the offline simulator's
   ``computation_delay: 1``, DESIGN.md) as long as the transport keeps below Ts. A
-  disable still acts at the next PWM update: turning the gates off does not wait.
+  command that misses its latch (it answers sample k and arrives after t_{k+1})
+  acts at the next PWM update. A disable still acts at the next PWM update:
+  turning the gates off does not wait.
 
 States: DISABLED (gates off, waiting for enable), ENABLED (gates on), FAULT (gates
 off, latched). Faults: ``overcurrent`` (|i_dq| > i_trip), ``command_timeout`` (no
@@ -231,16 +233,20 @@ class Inverter:
         return any(not enable for *_, enable in self._pending)
 
     # -- the two operations ----------------------------------------------------------
-    def command(self, u_d: float, u_q: float, enable: bool, at: float = 0.0) -> None:
+    def command(self, u_d: float, u_q: float, enable: bool, at: float = 0.0,
+                late: bool = False) -> None:
         """A valid command that arrived ``at`` seconds after t_k (0 in lockstep).
 
         It takes effect at the first PWM update at or after ``at``; one arriving
         after the last update of this period takes effect at the next period's start.
-        With ``apply_at='next_period'`` an enabling command always takes effect at the
-        next period's start.
+        With ``apply_at='next_period'`` an enabling command takes effect at the next
+        period's start, unless it is ``late`` (it answers a sample older than t_k: it
+        missed the latch it was meant for): then at the next PWM update, as a late
+        write to a PWM shadow register does, so that it acts over most of the period
+        the controller computed it for instead of being overtaken by the next answer.
         """
         s = self.settings
-        if enable and s.apply_at == 'next_period':
+        if enable and s.apply_at == 'next_period' and not late:
             piece = s.pieces                # the next period's first update
         else:
             piece = max(0, int(math.ceil(at / s.pwm_period - 1e-9)))

@@ -179,7 +179,10 @@ class RealtimeLoop(_Loop):
             cmd = self._receive(remaining)
             if cmd is not None:
                 self._latency(cmd)
-                self.inverter.command(cmd.u_d, cmd.u_q, cmd.enable, at=cmd.arrival - self._t_k)
+                # answering an older sample than the one sent at t_k: it missed its latch
+                late = cmd.answers != self.inverter.k % COUNTER_MODULO
+                self.inverter.command(cmd.u_d, cmd.u_q, cmd.enable, at=cmd.arrival - self._t_k,
+                                      late=late)
         late = self.now() - deadline
         self.lateness.append(late)
         due = 1 + int(late // self.Ts)          # > 1: whole periods slept through
