@@ -11,7 +11,7 @@ motor_sim:
     mode: realtime                 # realtime: 1 kHz deadline clock; lockstep: one period per command
     control_period: 1.0e-3         # s, one feedback sample (DriveFeedbackMotion + Current) per period
     pwm_period: 1.0e-4             # s, 10 kHz: a command takes effect at the next PWM update
-    watchdog_timeout: 5.0e-3       # s, ENABLED without a valid command this long -> FAULT (command_timeout)
+    watchdog_timeout: 20.0e-3      # s, ENABLED without a valid command this long -> FAULT (command_timeout); > drive_bridge command_timeout
     i_trip: 15.0                   # A, |i_dq| above this -> FAULT (overcurrent); 1.5 x limits.i_max
     apply_at: next_pwm             # or next_period: every command acts from the next period (one Ts of delay)
     status_period: 0.01            # s, DriveStatus interval (and on every change)

@@ -72,7 +72,10 @@ class InverterSettings:
 
     Ts: float = 1.0e-3                # control period: one feedback sample per Ts [s]
     pwm_period: float = 1.0e-4        # PWM update interval, 10 kHz switching [s]
-    watchdog_timeout: float = 5.0e-3  # ENABLED with no valid command this long -> FAULT [s]
+    # ENABLED with no valid command this long -> FAULT [s]; longer than drive_bridge's
+    # command_timeout (10 ms), so that a dead controller gets the bridge's clean disable
+    # first and only a dead bridge (or bus) trips the inverter
+    watchdog_timeout: float = 20.0e-3
     i_trip: float = 15.0              # |i_dq| above this -> overcurrent FAULT [A]
     apply_at: str = 'next_pwm'        # 'next_pwm' or 'next_period' (module docstring)
 

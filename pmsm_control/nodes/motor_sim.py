@@ -62,7 +62,8 @@ PARAMETERS = {
     'mode': ('realtime', 'realtime (fixed-rate clock) or lockstep (one period per command)', True),
     'control_period': (1.0e-3, '[s] Ts: one feedback sample per period', True),
     'pwm_period': (1.0e-4, '[s] PWM update interval; must divide control_period', True),
-    'watchdog_timeout': (5.0e-3, '[s] ENABLED with no valid command this long -> FAULT', True),
+    'watchdog_timeout': (20.0e-3, '[s] ENABLED with no valid command this long -> FAULT '
+                                  '(longer than the bridge\'s command_timeout)', True),
     'i_trip': (15.0, '[A] |i_dq| above this -> overcurrent FAULT', True),
     'apply_at': ('next_pwm', 'when a command acts: next_pwm (first PWM update after it '
                              'arrives) or next_period (start of the next control period: '
