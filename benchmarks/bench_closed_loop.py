@@ -6,9 +6,13 @@
 
 One invocation measures, in this order and on this machine:
 
-1. baseline: a bare python-can-remote frame round trip between two processes (this
+1. baselines: a bare python-can-remote frame round trip between two processes (this
    one sends an 8-byte frame, an echo process sends it back), p50/p99, and the
-   round trips per second back to back: the floor under both loop figures;
+   round trips per second back to back: the floor under the remote figures; and a
+   bare 1 kHz deadline loop (a child process doing nothing but sleep to the next
+   millisecond, SCHED_FIFO 50 where permitted, on the CPU drive_stack gets) for as
+   long as the real-time run: its late wake-ups are the floor under the missed
+   cycles, what the machine itself gives a Python thread;
 2. real time: closed_loop --mode realtime for ``--duration`` s at 1 kHz, the main
    job's default wiring (drive_stack: the three nodes in one process on python-can's
    virtual bus, pinned to one CPU, SCHED_FIFO 50 for the inverter clock and the CAN
@@ -95,6 +99,40 @@ def baseline(tmp: Path, n: int = 3000) -> dict:
             'round_trips_per_s': n / t_all}
 
 
+DEADLINE_LOOP = """
+import os, sys, time
+from pmsm_control.realtime import default_cpu, pin_process, set_thread_priority
+cpu = default_cpu()
+if cpu is not None:
+    pin_process(cpu)
+refused = set_thread_priority(50)
+n = int(sys.argv[1])
+late = []
+nxt = time.monotonic()
+for _ in range(n):
+    nxt += 1e-3
+    d = nxt - time.monotonic()
+    if d > 0:
+        time.sleep(d)
+    late.append(time.monotonic() - nxt)
+late.sort()
+print(sum(1 for x in late if x > 1e-3), late[n // 2], late[int(0.99 * n)], late[-1],
+      'normal' if refused else 'fifo')
+"""
+
+
+def deadline_loop(duration: float) -> dict:
+    """The bare 1 kHz deadline loop of the module docstring, in a child process."""
+    r = subprocess.run([sys.executable, '-c', DEADLINE_LOOP, str(int(duration * 1000))],
+                       capture_output=True, text=True, env=child_env(), timeout=duration * 3 + 60)
+    if r.returncode != 0:
+        raise SystemExit(f'deadline loop failed: {r.stderr.strip()[-500:]}')
+    missed, p50, p99, worst, policy = r.stdout.split()
+    return {'late_over_1ms': int(missed), 'p50_ms': 1e3 * float(p50), 'p99_ms': 1e3 * float(p99),
+            'max_ms': 1e3 * float(worst),
+            'policy': 'SCHED_FIFO 50' if policy == 'fifo' else 'normal scheduling'}
+
+
 def closed_loop(tmp: Path, mode: str, duration: float, name: str, *extra: str) -> dict:
     """One closed_loop run of a constant-speed scenario with a load step; its report."""
     scen = tmp / f'{name}.yaml'
@@ -151,6 +189,11 @@ def main() -> int:
         print(f'bus load  nominal (DBC cycle times, worst-case stuffing, 1 Mbit/s): '
               f'{100 * nominal:.1f} %')
         if not args.skip_realtime:
+            floor = deadline_loop(args.duration)
+            print(f"baseline  bare 1 kHz deadline loop ({floor['policy']}), {args.duration:g} s: "
+                  f"wake-ups > 1 ms late {floor['late_over_1ms']}, lateness p50 "
+                  f"{floor['p50_ms']:.3f} ms p99 {floor['p99_ms']:.3f} ms max "
+                  f"{floor['max_ms']:.3f} ms: the machine's floor under the missed cycles")
             rt = closed_loop(tmp, 'realtime', args.duration, 'bench_realtime')
             s = rt['motor_sim']
             print(f"realtime  {s['periods']} periods in {s['wall_s']:.1f} s: missed cycles "
