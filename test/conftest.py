@@ -105,6 +105,20 @@ def wait_for(predicate, timeout: float, interval: float = 0.02, what: str = 'con
     pytest.fail(f'timed out after {timeout:g} s waiting for {what}')
 
 
+@pytest.fixture(scope='module')
+def ros():
+    """rclpy's default context for this module's in-test nodes (LOCALHOST, above).
+    Another module of the same run may have initialised it already: then it is left
+    to that one."""
+    import rclpy
+    owner = not rclpy.ok()
+    if owner:
+        rclpy.init()
+    yield
+    if owner:
+        rclpy.try_shutdown()
+
+
 @pytest.fixture
 def python_exe() -> str:
     return sys.executable

@@ -42,16 +42,6 @@ def stack_params(tmp_path, channel: str, **controller) -> str:
     return str(path)
 
 
-@pytest.fixture(scope='module')
-def ros():
-    owner = not rclpy.ok()
-    if owner:
-        rclpy.init()
-    yield
-    if owner:
-        rclpy.try_shutdown()
-
-
 class User:
     """The user's node: setpoint out; speed, drive state and commands in."""
 

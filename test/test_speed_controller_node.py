@@ -37,17 +37,6 @@ DEFAULTS = dict(controller='bntsmc_ftdo', bntsmc__p1=7, bntsmc__q1=5, bntsmc__k2
 
 
 @pytest.fixture(scope='module')
-def ros():
-    # Other modules of the same pytest run may have initialised the default context.
-    owner = not rclpy.ok()
-    if owner:
-        rclpy.init()
-    yield
-    if owner:
-        rclpy.try_shutdown()
-
-
-@pytest.fixture(scope='module')
 def controller(tmp_path_factory):
     """One speed_controller process for the module (start-up loads numba: seconds).
 
