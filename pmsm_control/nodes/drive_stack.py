@@ -26,13 +26,12 @@ With motor_sim in the stack (simulation), give motor_sim and drive_bridge
 
 ``--cpu N`` runs the whole process on CPU N (pmsm_control/realtime.py): the sample
 is handed from thread to thread under the GIL, and across cores every hand-over
-costs more than the work (lockstep: 1308 periods/s unpinned, 3109 pinned, on the
-2-core machine). Pick a CPU nothing else busy runs on (``isolcpus`` on a robot).
-With the nodes' ``realtime_priority`` parameters the CAN reader (which runs the
-controller) and motor_sim's clock get SCHED_FIFO. ``--switch-interval S`` shortens
-how long a thread woken for its deadline waits for the GIL before the holder must
-yield it (real time at 1 kHz in one process: lateness p99 0.99 -> 0.60 ms at 0.5
-ms, one 20 s run each, docs/drive_stack.md). After start-up the garbage collector's
+is a cross-core wake-up (benchmarks/bench_closed_loop.py prints lockstep pinned and
+unpinned in one run). Pick a CPU nothing else busy runs on (``isolcpus`` on a
+robot). With the nodes' ``realtime_priority`` parameters the CAN reader (which runs
+the controller) and motor_sim's clock get SCHED_FIFO. ``--switch-interval S``
+shortens how long a thread woken for its deadline waits for the GIL before the
+holder must yield it. After start-up the garbage collector's
 permanent generation takes everything built so far (gc.freeze), so its full
 passes scan only what the loop allocates.
 
@@ -187,7 +186,7 @@ def main(argv=None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     # Own signal handling (as each node's main): the disable frames must go out
     # before rclpy shuts the context down.
-    if args.cpu is not None:
+    if args.cpu is not None:      # before any thread exists: every later one inherits it
         error = pin_process(args.cpu)
         if error is not None:
             print(f'error: --cpu: {error}', file=sys.stderr)
@@ -208,8 +207,6 @@ def main(argv=None) -> int:
     if args.switch_interval is not None:
         sys.setswitchinterval(args.switch_interval)
     error = stack.start()
-    if args.cpu is not None:
-        pin_process(args.cpu)        # the threads rclpy and the nodes started meanwhile
     if error is not None:
         print(f'error: {error}', file=sys.stderr)
         code = EXIT_BAD_INPUT
