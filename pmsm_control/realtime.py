@@ -13,9 +13,9 @@ fatal when the process may not use them:
 - ``pin_process(cpu)``: the whole process on one CPU. A CPython process whose
   threads hand each sample to one another (CAN reader -> controller -> CAN
   writer, and motor_sim's clock inside drive_stack) pays for every hand-over of the
-  GIL across cores; on one core the hand-over is a plain context switch. Measured
-  with drive_stack in lockstep on the 2-core machine: 1308 periods/s unpinned,
-  3109 pinned (benchmarks/bench_closed_loop.py prints both).
+  GIL across cores; on one core the hand-over is a plain context switch
+  (benchmarks/bench_closed_loop.py prints closed_loop's lockstep rate pinned and
+  unpinned, same run: 2754 and 2274 periods/s on the 2-core machine).
 """
 from __future__ import annotations
 

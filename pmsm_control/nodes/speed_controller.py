@@ -154,8 +154,8 @@ class SpeedController(Node):
         self.create_subscription(Float64, '/speed_ref', self._on_speed_ref, SETPOINT_QOS)
         # The stale-state watchdog is a plain thread, not an executor timer: at the
         # default state_timeout it wakes 200 times a second, and each executor wake-up
-        # walks every entity of every node in the process (~0.3 ms of GIL per wake
-        # inside drive_stack, measured); a thread's Event.wait costs microseconds.
+        # walks every entity of every node in the process under the GIL (inside
+        # drive_stack, three nodes); a thread's Event.wait costs microseconds.
         self._stop_watchdog = threading.Event()
         self._watchdog = threading.Thread(target=self._watch_state, name='state-watchdog',
                                           daemon=True)
