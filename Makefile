@@ -33,10 +33,12 @@ JS_STAMP := test/js/node_modules/.package-lock.json
 # The @mcap/core reader used as an independent check of our MCAP files.
 $(JS_STAMP): test/js/package-lock.json
 	@if command -v npm >/dev/null; then npm ci --no-audit --no-fund --prefix test/js; \
-	else echo "npm not found: the @mcap/core cross-check will be skipped"; fi
+	else echo "npm not found: the @mcap/core cross-checks of make test will fail (install Node.js and npm)"; fi
 
+# PMSM_FULL_TEST=1: everything the suite uses is installed here, so a missing part
+# (Node.js, rclpy) fails its tests instead of skipping them (test/conftest.py).
 test: build $(JS_STAMP)
-	tools/run-local $(VENV)/bin/python -m pytest test $(PYTEST_ARGS)
+	PMSM_FULL_TEST=1 tools/run-local $(VENV)/bin/python -m pytest test $(PYTEST_ARGS)
 
 demo: build
 	tools/run-local install/pmsm_control/lib/pmsm_control/closed_loop $(ARGS)

@@ -95,6 +95,29 @@ def spawn(ros_env, tmp_path):
         proc.stop()
 
 
+#: set by ``make test`` (and tools/mutation_check): every part the suite uses is installed,
+#: so a missing one fails the run instead of skipping tests unseen
+FULL_RUN = os.environ.get('PMSM_FULL_TEST') == '1'
+
+
+def missing(reason: str) -> None:
+    """A part the test needs is not there: fail under ``make test`` (PMSM_FULL_TEST=1),
+    skip in a plain pytest run, saying why either way."""
+    if FULL_RUN:
+        pytest.fail(f'{reason}; make test needs it (PMSM_FULL_TEST=1)', pytrace=False)
+    pytest.skip(f'{reason} (a plain pytest run: skipped; under make test, which sets '
+                'PMSM_FULL_TEST=1, this fails)', allow_module_level=True)
+
+
+def import_required(name: str):
+    """``import name``, or missing() with the import error."""
+    import importlib
+    try:
+        return importlib.import_module(name)
+    except ImportError as exc:
+        missing(f'{name} cannot be imported ({exc})')
+
+
 def wait_for(predicate, timeout: float, interval: float = 0.02, what: str = 'condition'):
     """Poll ``predicate`` until true; fail the test with ``what`` on timeout."""
     deadline = time.monotonic() + timeout

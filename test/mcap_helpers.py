@@ -5,6 +5,8 @@ typestore ROS2_JAZZY; it also checks each channel's RIHS01 type hash) and the np
 ``@mcap/core`` indexed reader (test/js/mcap_counts.mjs: summary, chunk and message
 indexes, CRCs). test/js/node_modules is installed once with
 ``npm ci --prefix test/js`` (exact versions from test/js/package-lock.json).
+Without Node.js the cross-check fails under ``make test`` and is skipped in a plain
+pytest run; the tests call it after their other checks, so those still run.
 """
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ import struct
 import subprocess
 from pathlib import Path
 
-import pytest
+from conftest import missing
 
 JS_DIR = Path(__file__).resolve().parent / 'js'
 F64_HASH = 'RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a'
@@ -23,8 +25,8 @@ F64_HASH = 'RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe7901
 def node_counts(path: Path) -> dict:
     """Open ``path`` with @mcap/core's indexed reader; its JSON report."""
     node = shutil.which('node')
-    if node is None:
-        pytest.skip('node (Node.js) is not installed: the @mcap/core cross-check needs it')
+    if node is None:     # fails under make test; a plain pytest run skips (conftest.missing)
+        missing('node (Node.js) is not installed: the @mcap/core cross-check needs it')
     if not (JS_DIR / 'node_modules' / '@mcap' / 'core').is_dir():
         npm = shutil.which('npm')
         assert npm, 'node is installed but npm is not: cannot install test/js (npm ci)'
