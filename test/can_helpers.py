@@ -78,6 +78,7 @@ class Inverter:
         self.state, self.faults, self.u_dc = DriveState.ENABLED, 0, 311.0
         self._acknowledged = False       # a disable seen while in FAULT
         self.feeding = threading.Event()
+        self.idle = threading.Event()      # set by the sender while it is not feeding
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._threads = [threading.Thread(target=self._rx, daemon=True),
@@ -117,10 +118,26 @@ class Inverter:
         k = self.k if k is None else k
         self.send(self.proto.encode_status(k % 256, self.state, self.faults, self.u_dc))
 
+    def k_of(self, omega: float) -> int:
+        """The sample counter k a feedback omega belongs to (sample_values)."""
+        return round((omega - 10.0) / 0.001)
+
+    def pause(self, timeout: float = 20.0) -> int:
+        """Stop feeding and return once no sample is on its way out; returns the number
+        of samples sent (the last one is k - 1). A sample being sent when this is called
+        is finished first, so nothing follows the return."""
+        self.idle.clear()
+        self.feeding.clear()
+        if not self.idle.wait(timeout):
+            pytest.fail(f'the inverter did not stop feeding within {timeout:g} s')
+        return self.k
+
     def _tx(self) -> None:
         next_t = time.monotonic()
         while not self._stop.is_set():
-            if not self.feeding.wait(0.05):
+            if not self.feeding.is_set():
+                self.idle.set()            # nothing in flight from here (pause())
+                self.feeding.wait(0.05)
                 next_t = time.monotonic()
                 continue
             try:

@@ -2,11 +2,14 @@
 
 The test process plays the inverter (can_helpers.Inverter on a remote python-can
 bus) and the controller side (an rclpy node: /drive/state in, /drive/command out,
-/diagnostics in). Deadlines are generous functional limits, not timing claims.
+/diagnostics in). Deadlines are generous functional limits, not timing claims: every
+check waits for the condition it asserts (a frame, a diagnostics value, a drop reason
+naming the command's seq), never for a stretch of time.
 """
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,7 +19,9 @@ from pathlib import Path
 
 import pytest
 
-rclpy = pytest.importorskip('rclpy')
+from conftest import import_required  # noqa: E402
+
+rclpy = import_required('rclpy')          # make test: must be there (conftest.missing)
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from lifecycle_msgs.msg import Transition  # noqa: E402
@@ -75,6 +80,15 @@ class Controller:
             return fut.result()
         finally:
             self.node.destroy_client(client)
+
+    def unanswered_seq(self) -> int:
+        """Stop answering; the seq of a state the bridge published that no command
+        answers. (A state appended after ``respond`` went off is not answered: the
+        callback appends before it looks at the flag.)"""
+        self.respond = False
+        n = len(self.states)
+        wait_for(lambda: len(self.states) > n, DEADLINE, what='a state left unanswered')
+        return int(self.states[-1].seq)
 
     def command(self, seq, u_d=1.0, u_q=2.0, enable=1.0):
         self.cmd_pub.publish(pack_command(CommandValues(float(seq), 0.0, u_d, u_q, enable)))
@@ -144,8 +158,26 @@ def enabled_commands(inverter, t0=0.0):
     return [c for c in inverter.commands_since(t0) if c.enable]
 
 
-def test_feedback_to_state_and_command_to_frame_then_sigint_disables(
-        spawn, server, inverter, controller):
+def dropped(controller, seq, reason):
+    """Wait until the bridge reports the command for ``seq`` dropped for ``reason``: it
+    was taken and not forwarded (a command is either forwarded or dropped, once)."""
+    want = f'seq {seq}: {reason}'
+    try:
+        wait_for(lambda: controller.value('last_command_drop') == want, DEADLINE,
+                 what=f'{want!r} in last_command_drop')
+    except BaseException:
+        print('last_command_drop at the end:', controller.value('last_command_drop'))
+        raise
+
+
+def frames_sent_in_all(bridge) -> int:
+    """The bridge's exit line: how many CAN frames it sent since it was configured."""
+    found = re.search(r'(\d+) CAN frames sent in all', bridge.output())
+    assert found, f'no exit line from the bridge\n{bridge.output()[-2000:]}'
+    return int(found.group(1))
+
+
+def test_feedback_to_state_and_command_to_frame(spawn, server, inverter, controller):
     bridge = start_bridge(spawn, server)
     wait_bridge_up(bridge, controller, inverter)
     controller.respond = True
@@ -172,13 +204,6 @@ def test_feedback_to_state_and_command_to_frame_then_sigint_disables(
         assert c.answers == round(c.u_d / 0.01)     # the inverter's counter of the sample
     counters = [c.counter for _, c in inverter.commands]
     assert all((b - a) % 256 == 1 for a, b in zip(counters, counters[1:]))  # rolling counter
-    controller.respond = False
-    t0 = time.monotonic()
-    assert bridge.stop(signal.SIGINT) == 0
-    wait_for(lambda: inverter.commands_since(t0), DEADLINE, what='frame at SIGINT')
-    last = inverter.commands_since(t0)[-1]
-    assert not last.enable and last.u_d == last.u_q == 0.0
-    assert 'Traceback' not in bridge.log_path.read_text()
 
 
 def test_command_watchdog_disables_then_commands_resume(spawn, server, inverter, controller):
@@ -207,17 +232,19 @@ def test_feedback_watchdog_reports_a_fault_and_holds_the_drive(
     wait_bridge_up(bridge, controller, inverter)
     controller.respond = True
     wait_for(lambda: enabled_commands(inverter), DEADLINE, what='enabled commands')
-    inverter.feeding.clear()
+    late = controller.unanswered_seq()
+    inverter.pause()
     t0 = time.monotonic()
     wait_for(lambda: controller.diag('feedback timeout'), DEADLINE, what='feedback fault')
     assert controller.diag('feedback timeout').level == b'\x02'
     wait_for(lambda: any(not c.enable for c in inverter.commands_since(t0)), DEADLINE,
              what='disable frame after the feedback timeout')
-    # A late command for an old sample is not forwarded while the feedback is gone.
-    n = len(enabled_commands(inverter, t0))
-    controller.command(controller.states[-1].seq + 0)
-    time.sleep(0.3)
-    assert len(enabled_commands(inverter, t0)) == n
+    # A late command for a published, unanswered sample (valid but for the missing
+    # feedback) is taken and dropped, not forwarded, while the feedback is gone.
+    t1 = time.monotonic()
+    controller.command(late)
+    dropped(controller, late, 'no feedback from the drive')
+    assert not [c for c in enabled_commands(inverter, t1) if c.answers == late % 256]
     inverter.feeding.set()
     wait_for(lambda: controller.diag('running'), DEADLINE, what='recovery after feedback')
     assert int(controller.value('feedback_timeouts')) >= 1
@@ -226,9 +253,10 @@ def test_feedback_watchdog_reports_a_fault_and_holds_the_drive(
 def test_malformed_frames_are_counted_and_dropped(spawn, server, inverter, controller):
     bridge = start_bridge(spawn, server, '-p', 'feedback_timeout:=5.0')
     wait_bridge_up(bridge, controller, inverter)
-    inverter.feeding.clear()
-    time.sleep(0.2)
-    n0, seq0, k = len(controller.states), controller.states[-1].seq, inverter.k
+    k = inverter.pause()                         # the last sample sent is k - 1 ...
+    wait_for(lambda: inverter.k_of(controller.states[-1].omega) == k - 1, DEADLINE,
+             what='the last sample sent as /drive/state')   # ... and nothing follows it
+    n0, seq0 = len(controller.states), controller.states[-1].seq
 
     def sample(j):
         for frame in proto.encode_sample(j % 256, *inverter.sample_values(j)):
@@ -266,7 +294,10 @@ def test_bus_server_stopped_and_restarted_is_reported_and_recovered(
     server.stop()
     wait_for(lambda: controller.diag('CAN bus down'), DEADLINE, what='bus down diagnostics')
     assert controller.diag('CAN bus down').level == b'\x02'
-    time.sleep(1.0)                               # a few failed reopen attempts
+    # the bridge tries to reopen and fails while the server is down (the reason changes
+    # from the receive error to the failed open)
+    wait_for(lambda: controller.diag('CAN bus down: cannot open CAN bus'), DEADLINE,
+             what='a failed reopen attempt')
     server.start()
     inverter.reconnect()
     wait_for(lambda: controller.value('bus_reopens') not in (None, '0'), DEADLINE,
@@ -312,14 +343,20 @@ def test_killed_controller_process_gets_the_drive_disabled(
         t_kill = time.monotonic()
         wait_for(lambda: any(not c.enable for c in inverter.commands_since(t_kill)),
                  DEADLINE, what='disable frame after kill -9')
-        # The functional claim: disabled, and it stays disabled. (A command already in
-        # flight when the process died may still be forwarded right after the kill,
-        # so the check starts a moment later.)
-        time.sleep(0.5)
-        t_check = time.monotonic()
-        time.sleep(0.5)
-        after = inverter.commands_since(t_check)
-        assert after and not [c for c in after if c.enable]
+        # The functional claim: disabled, and it stays disabled: the watchdog goes on
+        # sending disable frames, ten in a row with nothing enabled between them. (A
+        # command already in flight when the process died may still be forwarded right
+        # after the kill; it is followed by the watchdog's disables all the same.)
+        def trailing_disables():
+            after = inverter.commands_since(t_kill)
+            run = 0
+            for c in reversed(after):
+                if c.enable:
+                    break
+                run += 1
+            return run
+        wait_for(lambda: trailing_disables() >= 10, DEADLINE,
+                 what='ten disable frames in a row after kill -9')
         wait_for(lambda: controller.diag('command timeout'), DEADLINE, what='diagnostics')
     finally:
         if responder.poll() is None:
@@ -339,20 +376,23 @@ def test_deactivate_disables_and_activate_forwards_again(spawn, server, inverter
         wait_for(fut.done, DEADLINE, what=f'transition {tid}')
         return fut.result().success
 
+    late = controller.unanswered_seq()                  # published, never answered
     t0 = time.monotonic()
     assert change(Transition.TRANSITION_DEACTIVATE)
+    k_inactive = inverter.k        # every sample from here on reaches an inactive bridge
     wait_for(lambda: any(not c.enable for c in inverter.commands_since(t0)), DEADLINE,
              what='disable frame at deactivate')
-    time.sleep(0.3)
-    n = len(controller.states)
     t1 = time.monotonic()
-    controller.command(controller.states[-1].seq + 1)   # inactive: must not be forwarded
-    time.sleep(0.5)
-    assert not enabled_commands(inverter, t1)
-    assert len(controller.states) == n                  # and no /drive/state
-    wait_for(lambda: controller.value('last_command_drop') == 'bridge not active', DEADLINE,
-             what='the drop reason on /diagnostics')
+    controller.command(late)       # valid but for the lifecycle: taken, not forwarded
+    dropped(controller, late, 'bridge not active')
+    assert not [c for c in enabled_commands(inverter, t1) if c.answers == late % 256]
+    # Inactive, the bridge goes on taking samples (counted) and publishes none of them.
+    taken = int(controller.value('samples'))
+    wait_for(lambda: int(controller.value('samples')) >= taken + 20, DEADLINE,
+             what='samples taken while inactive')
+    assert not [s for s in controller.states if inverter.k_of(s.omega) >= k_inactive]
     wait_for(lambda: controller.diag('inactive'), DEADLINE, what='inactive diagnostics')
+    controller.respond = True
     assert change(Transition.TRANSITION_ACTIVATE)
     t2 = time.monotonic()
     wait_for(lambda: enabled_commands(inverter, t2), DEADLINE, what='forwarding again')
@@ -404,7 +444,7 @@ def test_services_enable_disable_and_clear_faults_refusing_while_the_cause_persi
     r = controller.call('/drive_bridge/clear_faults')
     assert not r.success and 'persists' in r.message and 'overcurrent' in r.message, r.message
     t2 = time.monotonic()
-    time.sleep(0.3)
+    wait_for(lambda: len(inverter.commands_since(t2)) >= 20, DEADLINE, what='held answers')
     assert not enabled_commands(inverter, t2)           # still held: answers are disables
     inverter.sample_values = lambda k: (*normal(k)[:2], 0.0, 0.0)   # the current has decayed
     wait_for(lambda: controller.states[-1].i_q == 0.0, DEADLINE, what='the current gone')
@@ -421,11 +461,13 @@ def test_services_enable_disable_and_clear_faults_refusing_while_the_cause_persi
     assert int(controller.value('faults_latched')) == 1
 
     # A command timeout fault while the controller is silent: its cause persists.
+    timeouts = int(controller.value('command_timeouts'))
     controller.respond = False
     inverter.state, inverter.faults = DriveState.FAULT, int(Fault.COMMAND_TIMEOUT)
     wait_for(lambda: 'drive FAULT: command_timeout' in controller.now(), DEADLINE,
              what='command_timeout latched')
-    time.sleep(0.5)                                      # > command_timeout without commands
+    wait_for(lambda: int(controller.value('command_timeouts')) > timeouts, DEADLINE,
+             what='no commands for a command_timeout (the bridge counts it)')
     r = controller.call('/drive_bridge/clear_faults')
     assert not r.success and 'command_timeout' in r.message, r.message
     assert int(controller.value('faults_latched')) == 2
@@ -433,12 +475,40 @@ def test_services_enable_disable_and_clear_faults_refusing_while_the_cause_persi
     assert 'Traceback' not in bridge.output() + idle.output()
 
 
-def test_sigterm_also_sends_a_disable_frame(spawn, server, inverter, controller):
-    bridge = start_bridge(spawn, server)
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_signal_sends_a_disable_frame_after_it_and_nothing_enabled_follows(
+        spawn, server, inverter, controller, sig):
+    """The controller answers every sample right up to the signal (and after it), and
+    both timeouts are far longer than the test: neither watchdog can send a disable
+    frame once the first command is through, so a disable frame after that is the
+    signal path's. All frames are counted in (the bridge's exit line says how many it
+    sent), so "nothing enabled after the disable" is checked on every frame."""
+    bridge = start_bridge(spawn, server, '-p', 'command_timeout:=60.0',
+                          '-p', 'feedback_timeout:=60.0')
     wait_bridge_up(bridge, controller, inverter)
-    t0 = time.monotonic()
-    assert bridge.stop(signal.SIGTERM) == 0
-    assert any(not c.enable for c in inverter.commands_since(t0))
+    controller.respond = True
+    wait_for(lambda: len(enabled_commands(inverter)) > 50, DEADLINE, what='enabled commands')
+    t_signal = time.monotonic()
+    rc = bridge.stop(sig, timeout=DEADLINE)
+    assert rc == 0, f'exit status {rc}\n{bridge.output()[-2000:]}'
+
+    def disable_after_first_command():
+        frames = [c for _, c in list(inverter.commands)]
+        first_on = next(i for i, c in enumerate(frames) if c.enable)
+        return any(not c.enable for c in frames[first_on:])
+    wait_for(disable_after_first_command, DEADLINE,
+             what=f'a disable frame after {signal.Signals(sig).name}')
+    total = frames_sent_in_all(bridge)
+    wait_for(lambda: len(inverter.commands) >= total, DEADLINE, what=f'all {total} frames')
+    frames = list(inverter.commands)
+    assert len(frames) == total
+    first_on = next(i for i, (_, c) in enumerate(frames) if c.enable)
+    j = next(i for i in range(first_on, total) if not frames[i][1].enable)
+    assert frames[j][0] >= t_signal, 'a disable frame before the signal: the test is void'
+    after = [c for _, c in frames[j:]]
+    assert not [c for c in after if c.enable], 'an enabled command after the disable frame'
+    assert all(c.u_d == c.u_q == 0.0 for c in after)
+    assert 'Traceback' not in bridge.output()
 
 
 @pytest.mark.parametrize('args, message', [

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import time
 
 import can
 import pytest
@@ -25,16 +24,42 @@ proto = DriveProtocol()
 _channels = itertools.count()
 
 
-@pytest.fixture
-def setup():
+class ManualClock:
+    """An injected clock for the link's watchdogs: time moves only when a test says so."""
+
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def make_link(clock=None):
     channel = f'h5-link-{next(_channels)}'
     samples = []
+    kw = {} if clock is None else {'clock': clock}
     link = DriveLink(LinkConfig(interface='virtual', channel=channel, command_timeout=0.05,
                                 feedback_timeout=0.5, reconnect_backoff_min=0.01),
-                     proto, lambda *a: samples.append(a))
+                     proto, lambda *a: samples.append(a), **kw)
     inverter = canbus.open_bus('virtual', channel)
     link.start()
+    return link, inverter, samples
+
+
+@pytest.fixture
+def setup():
+    link, inverter, samples = make_link()
     yield link, inverter, samples
+    link.stop()
+    canbus.close_bus(inverter)
+
+
+@pytest.fixture
+def manual():
+    """The link on a ManualClock (its watchdog thread runs, but sees only that time)."""
+    clock = ManualClock()
+    link, inverter, samples = make_link(clock)
+    yield link, inverter, samples, clock
     link.stop()
     canbus.close_bus(inverter)
 
@@ -65,7 +90,7 @@ def test_samples_commands_and_their_checks(setup):
     wait_for(lambda: samples, 5, what='first sample')
     seq, sample, status, _ = samples[0]
     assert (seq, sample.omega, status.u_dc) == (0, 1.0, 300.0)
-    assert link.command(0, 1.0, 2.0, True) == 'bridge not active'
+    assert link.command(0, 1.0, 2.0, True) == 'seq 0: bridge not active'
     link.set_forwarding(True)
     assert link.command(0, 1.0, 2.0, True) is None
     assert link.command(0, 1.0, 2.0, True).startswith('seq 0 already answered')
@@ -81,15 +106,29 @@ def test_samples_commands_and_their_checks(setup):
     assert link.latency_percentiles() is not None
 
 
-def test_command_timeout_holds_the_drive_disabled_and_reports_warn(setup):
-    link, inv, samples = setup
+def test_command_timeout_holds_the_drive_disabled_and_reports_warn(manual):
+    """On the injected clock: command_timeout 50 ms passes, feedback_timeout 500 ms does
+    not, whatever the machine's load (on the wall clock, a stalled test could see the
+    feedback fault, ERROR, instead of the command timeout, WARN)."""
+    link, inv, samples, clock = manual
     feed(inv, 0)
     wait_for(lambda: samples, 5, what='first sample')
     link.set_forwarding(True)
-    time.sleep(0.3)                                  # > command_timeout, no command
+    commands(inv)                                    # the start-up disable frames
+    clock.t += 0.04                                  # < command_timeout: still running
+    link.check_watchdogs()
+    assert not link.command_timed_out and link.health() == (OK, 'running, drive ENABLED')
+    clock.t += 0.02                                  # 60 ms without a command
+    link.check_watchdogs()
     assert link.command_timed_out and link.health()[0] == WARN
-    disables = [c for c in commands(inv) if not c.enable]
-    assert len(disables) >= 2 and all(c.u_d == c.u_q == 0.0 for c in disables)
+    assert 'command timeout' in link.health()[1]
+    first = [c for c in commands(inv) if not c.enable]
+    assert first and all(c.u_d == c.u_q == 0.0 for c in first)
+    clock.t += 0.06                                  # past one more command_timeout: again
+    link.check_watchdogs()
+    again = [c for c in commands(inv) if not c.enable]
+    assert again and all(c.u_d == c.u_q == 0.0 for c in again)
+    assert link.health()[0] == WARN and not link.feedback_timed_out
 
 
 def test_error_frames_and_bus_off_reopen_the_bus(setup):

@@ -364,12 +364,14 @@ class DriveLink:
         return None
 
     def _check_command(self, seq: float) -> str | None:
-        if not self.forwarding:
-            return 'bridge not active'
-        if self.feedback_timed_out:
-            return 'no feedback from the drive'
+        # Every reason names the command's seq, so that /diagnostics tells which
+        # command a drop was about.
         if not math.isfinite(seq) or not float(seq).is_integer():
             return f'seq {seq!r} is not an integer'
+        if not self.forwarding:
+            return f'seq {int(seq)}: bridge not active'
+        if self.feedback_timed_out:
+            return f'seq {int(seq)}: no feedback from the drive'
         seq = int(seq)
         if seq <= self._last_seq_sent:
             return f'seq {seq} already answered (last {self._last_seq_sent})'

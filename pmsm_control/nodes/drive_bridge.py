@@ -18,7 +18,8 @@ says what it did or why it could not act:
 
 With ``autostart`` (default) the node configures and activates itself, so that
 ``ros2 run pmsm_control drive_bridge`` just works. SIGINT/SIGTERM send a disable
-frame before the process exits. One /drive/state per inverter sample (both
+frame before the process exits (its last log line says how many, and how many CAN
+frames it sent in all). One /drive/state per inverter sample (both
 feedback frames with the same counter, plus the latest DriveStatus), published
 from the CAN reader thread itself (no executor hop); seq is the unwrapped
 inverter counter (seq mod 256 = the counter, also across feedback timeouts; a
@@ -380,9 +381,15 @@ def main(args=None) -> int:
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     finally:
+        link = node.link
+        disables = link.counters['disable_frames'] if link is not None else 0
         node.emergency_disable()    # the drive first
         drain([node], 2.0)          # then observers get every sample before the node goes
         node.finish()
+        if link is not None:        # what went out, for the operator (and the tests)
+            node.get_logger().info(
+                f"stopped: {link.counters['disable_frames'] - disables} disable frame(s) "
+                f"sent at exit, {link.counters['tx_frames']} CAN frames sent in all")
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
