@@ -1,10 +1,15 @@
-"""replay (installed, own process) republishes a log; mcap_recorder records it again."""
+"""replay (installed, own process) republishes a log; mcap_recorder records it again.
+
+The timing is checked on replay's own record of what it did (--schedule): each
+message's deadline against (t_i - t_0) / rate exactly (both a replay that is too
+fast and one that is too slow fail), and no message published before its deadline.
+What the recorder received checks the content and order, not the time.
+"""
 from __future__ import annotations
 
+import csv
 import signal
-import time
 
-import numpy as np
 from conftest import wait_for
 from mcap_helpers import F64_HASH, f64
 
@@ -36,44 +41,71 @@ def make_log(path, n=500, period_ms=2):
     return n
 
 
+def read_schedule(path) -> list[dict]:
+    """replay --schedule's rows, numbers as int."""
+    with open(path, newline='') as f:
+        return [{k: (v if k == 'topic' else int(v)) for k, v in row.items()}
+                for row in csv.DictReader(f)]
+
+
+def check_schedule(rows, rate):
+    """Each pass: deadlines exactly (t_i - t_0) / rate after the first (rounded to the
+    ns), in log order, and no message published before its deadline."""
+    assert rows
+    for p in sorted({r['pass'] for r in rows}):
+        part = [r for r in rows if r['pass'] == p]
+        t0, d0 = part[0]['log_time_ns'], part[0]['deadline_ns']
+        for r in part:
+            want = (r['log_time_ns'] - t0) / rate
+            assert abs((r['deadline_ns'] - d0) - want) <= 1.0, (r, want)
+            assert r['published_ns'] >= r['deadline_ns'], r
+        times = [r['log_time_ns'] for r in part]
+        assert times == sorted(times)
+
+
 def record_replay(spawn, tmp_path, name, topics, *replay_args):
     rec = spawn('mcap_recorder', '--ros-args', '-p', f'output:={tmp_path / name}',
                 '-p', f'topics:=[{", ".join(topics)}]')
-    rep = spawn('replay', str(tmp_path / 'src'), '--wait-for-subscribers', *replay_args)
+    schedule = tmp_path / f'{name}-schedule.csv'
+    rep = spawn('replay', str(tmp_path / 'src'), '--wait-for-subscribers',
+                '--schedule', str(schedule), *replay_args)
     rep.popen.wait(120)
     assert rep.popen.returncode == 0, rep.output()
     assert rec.stop() == 0, rec.output()
-    return read_log(tmp_path / name), rep
+    return read_log(tmp_path / name), read_schedule(schedule)
 
 
 def test_replay_same_counts_order_and_timing(spawn, tmp_path):
     n = make_log(tmp_path / 'src')
     src = read_log(tmp_path / 'src')
     topics = ['/speed', '/iq', '/speed_ref', '/drive/state']
-    log, rep = record_replay(spawn, tmp_path, 'again', topics)
+    log, rows = record_replay(spawn, tmp_path, 'again', topics)
     assert log.counts == src.counts == {'/speed': n, '/iq': n, '/speed_ref': 2,
                                         '/drive/state': n}
     assert log.series['/speed'].values.tolist() == [float(k) for k in range(n)]
     assert log.series['/drive/state'].values[:, 0].tolist() == [float(k) for k in range(n)]
     assert log.types['/drive/state'] == 'std_msgs/msg/Float64MultiArray'
-    # Recorded timing: replay never publishes early, so the span is at least the
-    # original's (1 s); the spacing follows the 2 ms period on average.
-    t = log.series['/speed'].t_ns
-    span = (t[-1] - t[0]) * 1e-9
-    assert span >= 0.95 * (n - 1) * 2e-3, span
-    assert np.median(np.diff(t)) * 1e-6 > 1.0
+    # The recorded timing, at rate 1: message k of each topic due k * 2 ms after the first.
+    assert len(rows) == sum(src.counts.values())
+    check_schedule(rows, rate=1.0)
+    speed = [r for r in rows if r['topic'] == '/speed']
+    assert speed[-1]['deadline_ns'] - rows[0]['deadline_ns'] == (n - 1) * 2_000_000
 
 
 def test_replay_rate_offset_and_topic_filter(spawn, tmp_path):
     n = make_log(tmp_path / 'src')
-    log, _ = record_replay(spawn, tmp_path, 'fast', ['/speed', '/iq', '/speed_ref'],
-                           '--rate', '2', '--start-offset', '0.5',
-                           '--topics', '/speed,/speed_ref')
+    log, rows = record_replay(spawn, tmp_path, 'fast', ['/speed', '/iq', '/speed_ref'],
+                              '--rate', '2', '--start-offset', '0.5',
+                              '--topics', '/speed,/speed_ref')
     # Offset 0.5 s of a 2 ms log: from message 250 on; /iq filtered out.
     assert log.counts == {'/speed': n - 250, '/speed_ref': 1}
     assert log.series['/speed'].values[0] == 250.0
-    t = log.series['/speed'].t_ns
-    assert (t[-1] - t[0]) * 1e-9 >= 0.95 * (n - 251) * 2e-3 / 2
+    assert {r['topic'] for r in rows} == {'/speed', '/speed_ref'} and len(rows) == n - 249
+    assert rows[0]['log_time_ns'] == T0 + 250 * 2_000_000
+    # Rate 2: the 2 ms log spacing is 1 ms of replay (a replay at rate 1 would be 2 ms,
+    # one at rate 4 0.5 ms: both fail here).
+    check_schedule(rows, rate=2.0)
+    assert rows[-1]['deadline_ns'] - rows[0]['deadline_ns'] == (n - 251) * 1_000_000
 
 
 def test_replay_loop_until_stopped(spawn, tmp_path):
@@ -81,15 +113,32 @@ def test_replay_loop_until_stopped(spawn, tmp_path):
     out = tmp_path / 'loop'
     rec = spawn('mcap_recorder', '--ros-args', '-p', f'output:={out}',
                 '-p', 'topics:=[/speed]')
+    schedule = tmp_path / 'loop-schedule.csv'
     rep = spawn('replay', str(tmp_path / 'src'), '--loop', '--wait-for-subscribers',
-                '--topics', '/speed')
-    # One pass is 0.2 s; stop once the replay said it started and a few passes ran.
-    wait_for(lambda: 'replaying' in rep.output(), 60, what='replay start')
-    time.sleep(1.5)
+                '--topics', '/speed', '--schedule', str(schedule))
+    # One pass is 0.2 s; stop once the third pass has begun (its rows in the schedule).
+    wait_for(lambda: schedule.exists() and '\n2,' in schedule.read_text(), 120,
+             what='a third pass of the loop')
     assert rep.stop(signal.SIGINT) == 0, rep.output()
     assert rec.stop() == 0
     values = read_log(out).series['/speed'].values
-    assert len(values) > 100 and values[0] == 0.0 and values[100] == 0.0   # started over
+    assert len(values) > 200 and values[0] == 0.0 and values[100] == 0.0   # started over
+    assert values[:200].tolist() == [float(k % 100) for k in range(200)]
+    rows = read_schedule(schedule)
+    check_schedule(rows, rate=1.0)
+    for p in (1, 2):          # each pass starts after the one before has ended
+        prev = [r for r in rows if r['pass'] == p - 1]
+        assert next(r for r in rows if r['pass'] == p)['deadline_ns'] >= prev[-1]['published_ns']
+
+
+def test_replay_unwritable_schedule_is_one_error_line(spawn, tmp_path):
+    make_log(tmp_path / 'src', n=10)
+    rep = spawn('replay', str(tmp_path / 'src'), '--schedule', str(tmp_path / 'no' / 'x.csv'))
+    rep.popen.wait(60)
+    assert rep.popen.returncode == 2
+    errors = [ln for ln in rep.output().splitlines() if ln.startswith('error:')]
+    assert len(errors) == 1 and errors[0].startswith('error: --schedule: ') \
+        and 'No such file or directory' in errors[0], rep.output()
 
 
 def test_replay_bad_log_is_one_error_line(spawn, tmp_path):

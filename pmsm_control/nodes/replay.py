@@ -1,7 +1,7 @@
 """replay: publish a recorded log back on its topics with the recorded timing.
 
     replay LOG [--rate R] [--start-offset S] [--topics /a,/b] [--loop]
-               [--wait-for-subscribers] [--delay S]
+               [--wait-for-subscribers] [--delay S] [--schedule FILE]
 
 LOG: a bag directory or an .mcap file (ours or ``ros2 bag record``'s). The message
 type of each topic is the name of its schema (``std_msgs/msg/Float64``); the raw
@@ -10,7 +10,11 @@ tool (and our own nodes) receives them as if the original publisher were back. T
 publisher QoS is the recorded offer (reliability and durability of the recorded
 publishers, keep-last ``--depth``). Message i is published at
 ``start + (t_i - t_0) / rate`` (t: log times; t_0: the first message at or after the
-start offset), on absolute deadlines so the timing does not drift.
+start offset), on absolute deadlines so the timing does not drift: deadline_i =
+wall_0 + round((t_i - t_0) / rate) in integer nanoseconds of the monotonic clock,
+never published before it. ``--schedule FILE`` writes, per published message, its
+pass, topic, log time, deadline and publish time (CSV, ns), e.g. to see how late a
+loaded machine publishes, or to check --rate exactly.
 """
 from __future__ import annotations
 
@@ -40,6 +44,9 @@ def parse_args(argv):
                    help='seconds between creating the publishers and the first message '
                         '(lets discovery complete, default 0.2)')
     p.add_argument('--depth', type=int, default=100, help='publisher queue depth (default 100)')
+    p.add_argument('--schedule', metavar='FILE', default='',
+                   help='write each message\'s pass, topic, log time, deadline and publish '
+                        'time [ns, monotonic clock] to FILE (CSV)')
     args = p.parse_args(argv)
     check_number('--rate', args.rate, minimum=0.0, strict=True)
     check_number('--start-offset', args.start_offset, minimum=0.0)
@@ -105,8 +112,26 @@ def _message_class(type_name: str):
     return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
-def play(node, args, channels, t_first, stop: threading.Event) -> dict:
-    """Publish once through the log; return per-topic counts."""
+SCHEDULE_HEADER = 'pass,topic,log_time_ns,deadline_ns,published_ns\n'
+
+
+def open_schedule(path: str):
+    """The --schedule file with its header, line-buffered (a reader sees each row as it
+    is written); None without one."""
+    if not path:
+        return None
+    try:
+        f = open(path, 'w', buffering=1)
+    except OSError as exc:
+        raise ConfigError('--schedule', f'{path}: {exc.strerror}') from None
+    f.write(SCHEDULE_HEADER)
+    return f
+
+
+def play(node, args, channels, t_first, stop: threading.Event, schedule=None,
+         pass_no: int = 0) -> dict:
+    """Publish once through the log; return per-topic counts. ``schedule``: a text file
+    that gets one CSV row per published message (SCHEDULE_HEADER)."""
     from pmsm_control.logs.reader import iter_raw
 
     counts = {t: 0 for t in node.pubs}
@@ -117,14 +142,17 @@ def play(node, args, channels, t_first, stop: threading.Event) -> dict:
         if pub is None or log_time < start_ns:
             continue
         if t0_ns is None:
-            t0_ns, wall0 = log_time, time.monotonic()
-        delay = wall0 + (log_time - t0_ns) * 1e-9 / args.rate - time.monotonic()
-        if delay > 0 and stop.wait(delay):
-            break
+            t0_ns, wall0 = log_time, time.monotonic_ns()
+        deadline = wall0 + round((log_time - t0_ns) / args.rate)
+        while (left := deadline - time.monotonic_ns()) > 0 and not stop.wait(left * 1e-9):
+            pass                              # (a wait may end a hair early: wait again)
         if stop.is_set():
             break
+        published = time.monotonic_ns()
         pub.publish(bytes(buf[s:e]))
         counts[ch.topic] += 1
+        if schedule is not None:
+            schedule.write(f'{pass_no},{ch.topic},{log_time},{deadline},{published}\n')
     return counts
 
 
@@ -138,6 +166,7 @@ def main(argv=None) -> int:
     try:
         args = parse_args(remove_ros_args(argv)[1:])
         channels, t_first, total, notes = scan(args.log, args.topics)
+        schedule = open_schedule(args.schedule)
     except ConfigError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -166,11 +195,15 @@ def main(argv=None) -> int:
                            f'{args.log} at rate {args.rate:g}')
     totals = {t: 0 for t in node.pubs}
     started = time.monotonic()
+    pass_no = 0
     while not stop.is_set():
-        for topic, n in play(node, args, channels, t_first, stop).items():
+        for topic, n in play(node, args, channels, t_first, stop, schedule, pass_no).items():
             totals[topic] += n
+        pass_no += 1
         if not args.loop:
             break
+    if schedule is not None:
+        schedule.close()
     for pub in node.pubs.values():
         pub.wait_for_all_acked(Duration(seconds=5))
     node.get_logger().info(
