@@ -1,7 +1,13 @@
-"""The installed mcap_recorder in its own process, against a 1 kHz publisher process."""
+"""The installed mcap_recorder in its own process, against a 1 kHz publisher process.
+
+Each test checks with our reader and rosbags first and with @mcap/core
+(mcap_helpers.node_counts) last, so that a plain pytest run without Node.js still
+runs the rest before it skips.
+"""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 from pathlib import Path
 
@@ -35,6 +41,11 @@ def publish(env, python_exe, count, rate=1000.0, topics='all', wait=True, depth=
     return json.loads(out.strip().splitlines()[-1])
 
 
+def bag_files(bag: Path) -> list[Path]:
+    """The .mcap files of a bag directory in split order (name_0, name_1, ..., name_10)."""
+    return sorted(bag.glob('*.mcap'), key=lambda p: int(p.stem.rsplit('_', 1)[1]))
+
+
 def recorder(spawn, bag: Path, *params: str):
     args = ['--ros-args', '-p', f'output:={bag}']
     for p in params:
@@ -50,9 +61,6 @@ def test_every_message_at_1khz_is_recorded_and_sigint_finishes(spawn, ros_env, p
     assert rec.stop() == 0, rec.output()
     assert sorted(published) == sorted(DEFAULT_TOPICS)
     path = bag / 'run_0.mcap'
-    js = node_counts(path)
-    assert {t: c['count'] for t, c in js['channels'].items()} == published
-    assert {t: c['statisticsCount'] for t, c in js['channels'].items()} == published
     assert rosbags_counts(bag) == published
     log = read_log(bag)
     assert not log.warnings
@@ -65,26 +73,40 @@ def test_every_message_at_1khz_is_recorded_and_sigint_finishes(spawn, ros_env, p
           for t in meta['topics_with_message_count']}
     assert tm['/speed']['type_description_hash'].startswith('RIHS01_')
     assert tm['/drive/state']['offered_qos_profiles'][0]['reliability'] == 'reliable'
+    js = node_counts(path)
+    assert {t: c['count'] for t, c in js['channels'].items()} == published
+    assert {t: c['statisticsCount'] for t, c in js['channels'].items()} == published
 
 
 def test_sigterm_finishes_and_size_split(spawn, ros_env, python_exe, tmp_path):
+    """Split by size: every file finished and readable alone, each message in exactly
+    one file, in order across the splits (nothing lost or doubled at a boundary), and
+    metadata.yaml lists the files in split order with their counts."""
     bag = tmp_path / 'split'
-    rec = recorder(spawn, bag, 'max_bag_size:=60000', 'chunk_interval:=0.1',
+    rec = recorder(spawn, bag, 'max_bag_size:=20000', 'chunk_interval:=0.1',
                    'topics:=[/speed, /iq]')
     published = publish(ros_env, python_exe, count=2000, topics='/speed,/iq')
-    import signal
     assert rec.stop(signal.SIGTERM) == 0, rec.output()
-    files = sorted(bag.glob('*.mcap'), key=lambda p: int(p.stem.rsplit('_', 1)[1]))
-    assert len(files) >= 2, [f.stat().st_size for f in files]
+    files = bag_files(bag)
+    assert len(files) >= 3, [f.stat().st_size for f in files]
+    per_file = []
     for f in files:
         mf = McapFile(f)
-        list(mf.messages())
+        per_file.append([mf.channels[cid].topic for cid, *_ in mf.messages()])
         mf.close()
-        assert mf.finished, f
+        assert mf.finished and not mf.warnings, f
+    assert all(per_file), 'an empty split file'
+    assert sum(len(t) for t in per_file) == sum(published.values())
+    log = read_log(bag)
+    assert not log.warnings
+    assert log.series['/speed'].values.tolist() == [float(k) for k in range(2000)]
+    assert log.series['/iq'].values.tolist() == [float(k) for k in range(2000)]
     assert rosbags_counts(bag) == published
-    assert sum(node_counts(f)['channels']['/speed']['count'] for f in files[:2]) <= 2000
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['relative_file_paths'] == [f.name for f in files]
+    assert [fi['message_count'] for fi in meta['files']] == [len(t) for t in per_file]
+    js = [node_counts(f)['channels'] for f in files]
+    assert [sum(c['count'] for c in ch.values()) for ch in js] == [len(t) for t in per_file]
 
 
 def test_sigkill_leaves_recoverable_chunks(spawn, ros_env, python_exe, tmp_path):
@@ -106,9 +128,47 @@ def test_sigkill_leaves_recoverable_chunks(spawn, ros_env, python_exe, tmp_path)
     out = subprocess.run([str(rec.popen.args[0]), '--recover', str(bag)], env=ros_env,
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    assert node_counts(path)['channels']['/speed']['count'] == n
     assert rosbags_counts(bag)['/speed'] == n
     assert not read_log(bag).warnings
+    assert node_counts(path)['channels']['/speed']['count'] == n
+
+
+def test_sigkill_during_a_split_recording_recovers_every_file(spawn, ros_env, python_exe,
+                                                              tmp_path):
+    """Killed after several size splits: the files split off before are finished and
+    left as they are, the one being written is recovered up to its last chunk, and the
+    bag reads back as one log, in split order, with nothing lost at the splits."""
+    bag = tmp_path / 'multi'
+    rec = recorder(spawn, bag, 'max_bag_size:=12000', 'chunk_interval:=0.05',
+                   'topics:=[/speed]')
+    pub = publish(ros_env, python_exe, count=20000, topics='/speed', wait=False)
+    try:
+        wait_for(lambda: len(list(bag.glob('*.mcap'))) >= 4, 120, what='four split files')
+        rec.kill9()
+    finally:
+        pub.kill()
+        pub.wait(10)
+    files = bag_files(bag)
+    before = read_log(bag)
+    n = before.counts['/speed']
+    assert before.series['/speed'].values.tolist() == [float(k) for k in range(n)]
+    out = subprocess.run([str(rec.popen.args[0]), '--recover', str(bag)], env=ros_env,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    left = [f for f in files if f'{f}: finished, left as is' in lines]
+    fixed = [f for f in files if any(ln.startswith(f'{f}: recovered') for ln in lines)]
+    assert len(left) >= 3 and fixed and sorted(left + fixed) == sorted(files), lines
+    assert all(f.with_name(f.name + '.unfinished').exists() for f in fixed)
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['relative_file_paths'] == [f.name for f in files]
+    assert meta['message_count'] == n
+    log = read_log(bag)
+    assert not log.warnings
+    assert log.series['/speed'].values.tolist() == [float(k) for k in range(n)]
+    assert rosbags_counts(bag) == {'/speed': n}
+    assert sum(node_counts(f)['channels'].get('/speed', {'count': 0})['count']
+               for f in files) == n
 
 
 @pytest.mark.parametrize('param, message', [

@@ -162,3 +162,59 @@ def test_existing_bag_is_not_overwritten(tmp_path):
     (tmp_path / 'run').mkdir()
     with pytest.raises(FileExistsError):
         BagWriter(tmp_path / 'run')
+
+
+@pytest.mark.parametrize('metadata', ['of_the_last_split', 'one_split_behind'])
+def test_split_bag_cut_while_writing_its_last_file_recovers_every_file(tmp_path, metadata):
+    """A recorder killed while writing the last file of a split bag: the metadata.yaml
+    on disk is the one written at the last split (it lists the new file), or, killed
+    between a split and that write, one split behind (it does not). Either way every
+    file is read and recovered, in split order past NAME_9, nothing lost at a split."""
+    bag = tmp_path / 'run'
+    w = BagWriter(bag, max_file_size=3000)     # two or three chunks of 50 per file
+    w.add_topic(TopicInfo('/speed', 'std_msgs/msg/Float64',
+                          [qos_entry(reliability=1, durability=2)], F64_HASH))
+    n = 0
+    while len(w.files) < 12:                 # 11 files split off, the 12th being written
+        w.write('/speed', T0 + n * 1_000_000, f64(n))
+        n += 1
+        if n % 50 == 0:
+            w.flush()
+    for _ in range(50):                      # one chunk in the last file ...
+        w.write('/speed', T0 + n * 1_000_000, f64(n))
+        n += 1
+    w.flush()
+    for _ in range(20):                      # ... and the start of one more
+        w.write('/speed', T0 + n * 1_000_000, f64(n))
+        n += 1
+    assert len(w.files) == 12
+    at_split = (bag / 'metadata.yaml').read_text()
+    w.close()
+    files = [bag / f'run_{i}.mcap' for i in range(12)]
+    assert sorted(bag.glob('*.mcap')) == sorted(files)
+    last = files[-1]
+    start, end = chunk_spans(last)[-1]       # cut inside the chunk of the last 20: it
+    last.write_bytes(last.read_bytes()[:(start + end) // 2])   # and the summary are gone
+    info = yaml.safe_load(at_split)
+    meta = info['rosbag2_bagfile_information']
+    assert meta['relative_file_paths'] == [f.name for f in files]
+    if metadata == 'one_split_behind':
+        meta['relative_file_paths'].pop()
+        meta['files'].pop()
+    (bag / 'metadata.yaml').write_text(yaml.safe_dump(info))
+    kept = n - 20                            # the messages of complete chunks
+    lines = recover(bag)
+    assert [ln for ln in lines if 'left as is' in ln] == \
+        [f'{f}: finished, left as is' for f in files[:-1]]
+    assert any(ln.startswith(f'{last}: recovered') for ln in lines), lines
+    assert (metadata == 'one_split_behind') == any('not in metadata.yaml: run_11.mcap' in ln
+                                                   for ln in lines)
+    assert sorted(p.name for p in bag.glob('*.unfinished')) == ['run_11.mcap.unfinished']
+    got = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert got['relative_file_paths'] == [f.name for f in files]
+    assert got['message_count'] == kept
+    log = read_log(bag)
+    assert not log.warnings
+    assert log.series['/speed'].values.tolist() == [float(k) for k in range(kept)]
+    assert rosbags_counts(bag) == {'/speed': kept}
+    assert sum(node_counts(f)['channels']['/speed']['count'] for f in files) == kept

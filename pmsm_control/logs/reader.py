@@ -260,6 +260,12 @@ class McapFile:
 
 
 # -- logs (files and bag directories) ------------------------------------------
+def split_order(p: Path) -> tuple[int, str]:
+    """Sort key of a bag's files: NAME_0, NAME_1, ..., NAME_10 (by the split number)."""
+    stem = p.stem.rsplit('_', 1)
+    return (int(stem[1]) if len(stem) == 2 and stem[1].isdigit() else -1, p.name)
+
+
 def log_files(path: str | Path) -> tuple[list[Path], list[str]]:
     """The .mcap files of a log (a file, or a bag directory in rosbag2 order)."""
     path = Path(path)
@@ -284,11 +290,7 @@ def log_files(path: str | Path) -> tuple[list[Path], list[str]]:
             raise ConfigError(str(path), f'bag files missing: {", ".join(missing)}')
         return present, [f'{path}: missing bag files {missing}'] if missing else []
 
-    def number(p: Path):
-        stem = p.stem.rsplit('_', 1)
-        return (int(stem[1]) if len(stem) == 2 and stem[1].isdigit() else -1, p.name)
-
-    files = sorted(path.glob('*.mcap'), key=number)
+    files = sorted(path.glob('*.mcap'), key=split_order)
     if not files:
         raise ConfigError(str(path), 'directory holds no .mcap file')
     return files, [f'{path}: no metadata.yaml (the recorder did not finish); reading '

@@ -5,7 +5,11 @@ statistics), which some tools refuse (``ros2 bag info`` needs the summary). Reco
 reads the file up to its last complete chunk (reader.py) and writes a finished copy
 with the same schemas, channels (QoS, type hash), messages and times, then moves the
 original aside as ``<name>.mcap.unfinished`` and, for a bag directory, writes
-``metadata.yaml`` (which the recorder writes only when it finishes).
+``metadata.yaml`` from the files themselves (the recorder writes the final one only
+when it finishes; the one of its last split counts nothing after it). A split bag has
+one unfinished file, the last; the files split off before it were finished and are
+left as they are. A ``.mcap`` file of the directory that the metadata does not list
+(a kill between a split and its metadata) is recovered too, after the listed ones.
 
     mcap_recorder --recover PATH        PATH: a bag directory or one .mcap file
 """
@@ -17,7 +21,7 @@ from pathlib import Path
 
 from pmsm_control.config_errors import exit_on_config_error
 from pmsm_control.logs.mcapfile import McapFileWriter
-from pmsm_control.logs.reader import McapFile, log_files
+from pmsm_control.logs.reader import McapFile, log_files, split_order
 from pmsm_control.logs.writer import LIBRARY, BagWriter, TopicInfo, _FileStats
 
 
@@ -100,11 +104,22 @@ def _bag_metadata(bag: Path, files: list[Path]) -> None:
     meta.write_metadata_yaml()
 
 
+def _unlisted(bag: Path, files: list[Path]) -> list[Path]:
+    """The bag's .mcap files that ``files`` leaves out, in split order."""
+    listed = {f.name for f in files}
+    return sorted((f for f in bag.glob('*.mcap') if f.name not in listed), key=split_order)
+
+
 def recover(path: str | Path) -> list[str]:
     """Recover a bag directory or file in place; return report lines."""
     path = Path(path)
     files, _ = log_files(path)
     lines = []
+    if path.is_dir():
+        extra = _unlisted(path, files)
+        if extra:
+            lines.append(f'{path}: not in metadata.yaml: {", ".join(f.name for f in extra)}')
+            files = files + extra
     for f in files:
         if not _needs_recovery(f):
             lines.append(f'{f}: finished, left as is')

@@ -187,10 +187,12 @@ class BagWriter:
         self._stream.flush()   # schema and channel on disk before any chunk using them
 
     def split(self) -> None:
-        """Close the current file (finished) and continue in the next one."""
+        """Close the current file (finished) and continue in the next one; metadata.yaml
+        then lists the new file too (as rosbag2's split does), so that a recorder killed
+        while writing it leaves a bag whose metadata names every file (recover.py)."""
         self._close_file()
-        self.write_metadata_yaml()
         self._open_file()
+        self.write_metadata_yaml()
 
     # -- writing -------------------------------------------------------------
     def add_topic(self, topic: TopicInfo) -> None:
