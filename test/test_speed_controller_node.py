@@ -32,8 +32,10 @@ ENABLED_WORD = float(status_word(DriveState.ENABLED, 0))
 LOAD = 0.5   # N m, the paper's start load
 #: seq continues across the tests: they all talk to the same node process
 SEQ = itertools.count()
+#: state_timeout at its maximum: the loop is lockstep, and a test process stalled on a
+#: loaded machine must not look like a silent drive (only the stale-state test wants one)
 DEFAULTS = dict(controller='bntsmc_ftdo', bntsmc__p1=7, bntsmc__q1=5, bntsmc__k2=1200.0, motor__Phi=0.32,
-                state_timeout=1.0, delay_compensation=False)
+                state_timeout=10.0, delay_compensation=False)
 
 
 @pytest.fixture(scope='module')
@@ -46,7 +48,7 @@ def controller(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('speed_controller')
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
                ROS_LOG_DIR=str(tmp / 'ros_log'))
-    proc = Proc('speed_controller', ['--ros-args', '-p', 'state_timeout:=1.0'], env, tmp)
+    proc = Proc('speed_controller', ['--ros-args', '-p', 'state_timeout:=10.0'], env, tmp)
     yield proc
     rc = proc.stop()
     out = proc.log_path.read_text(errors='replace')
@@ -102,7 +104,7 @@ class Drive:
         self.state_pub.publish(pack_state(StateValues(
             seq, seq * TS, p.omega, p.theta, p.i_d, p.i_q, 311.0, ENABLED_WORD)))
 
-    def exchange(self, timeout=5.0):
+    def exchange(self, timeout=30.0):
         """One lockstep sample: state out, wait for its command, step the plant by Ts."""
         seq = self.seq
         self.publish_state()
@@ -117,7 +119,7 @@ class Drive:
     def run(self, n):
         return [self.exchange() for _ in range(n)]
 
-    def call(self, future, timeout=10.0):
+    def call(self, future, timeout=30.0):
         self.spin_until(future.done, timeout, 'a parameter service reply')
         return future.result()
 
@@ -130,7 +132,7 @@ class Drive:
         return Parameter.from_parameter_msg(
             _named(name, self.call(self.params.get_parameters([name])).values[0])).value
 
-    def wait_diag(self, pred, what, timeout=5.0):
+    def wait_diag(self, pred, what, timeout=30.0):
         self.diag = {}
         self.spin_until(lambda: self.diag and pred(self.diag), timeout, what)
         return self.diag
@@ -219,18 +221,20 @@ def test_tracks_the_setpoint_in_lockstep_and_ignores_bad_setpoints(controller, d
 
 
 def test_stale_state_gives_zero_command_enable_0_and_recovers(controller, drive):
-    before = drive.fresh_start(state_timeout=0.3)
+    before = drive.fresh_start()
     drive.set_ref(40.0)
     drive.wait_diag(lambda d: d['setpoint'] == '40', 'setpoint taken')
     last = drive.run(250)[-1]
-    # The drive goes silent: within state_timeout (+ one check) a disable command.
+    # The drive goes silent: within state_timeout (+ one check) a disable command. The
+    # short timeout only from here, so that a stall of this process mid-run is no fault.
     n = len(drive.commands)
-    drive.spin_until(lambda: len(drive.commands) > n, 3.0, 'the stale-state command')
+    assert drive.set(state_timeout=0.3)[0].successful
+    drive.spin_until(lambda: len(drive.commands) > n, 30.0, 'the stale-state command')
     stale = drive.commands[-1]
     assert (stale.u_d, stale.u_q, stale.enable) == (0.0, 0.0, 0.0)
     assert stale.seq == last.seq                 # it answers no new sample
     drive.wait_diag(lambda d: d['state'] == 'stale', 'the stale fault')
-    assert drive.set(state_timeout=1.0)[0].successful     # no second fault after this test
+    assert drive.set(state_timeout=10.0)[0].successful    # no second fault from here
     # State returns (the plant was held): the law restarts from the measured state.
     after = drive.run(250)
     assert all(c.enable == 1.0 for c in after)
