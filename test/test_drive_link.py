@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 
 import can
 import pytest
@@ -158,7 +159,7 @@ def test_foreign_commands_inverter_fault_and_stale_status(setup):
     wait_for(lambda: link.health()[0] == ERROR, 5, what='fault')
     assert link.health()[1] == 'drive FAULT: overcurrent; held disabled until ~/clear_faults'
     send(inv, proto.encode_status(12, ENABLED, 0, 300.0))
-    time.sleep(0.1)
+    wait_for(lambda: link.status.counter == 12, 5, what='the ENABLED status taken')
     assert link.health()[0] == ERROR            # latched at the bridge: not by the drive alone
     assert link.clear_faults()[0]
     send(inv, proto.encode_command(0, 0, 1.0, 1.0, True))      # a second controller
