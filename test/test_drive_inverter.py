@@ -65,7 +65,7 @@ def test_dc_link_ripple_and_the_modulators_compensation():
     xq = drive.initial_state(x, q)
     # not compensated: the applied voltage follows the link, V(t)/V_dc of the command
     for s in (0.0025, 0.0075):
-        v_d, v_q = dk.applied_voltage(x, xq, q, 10.0, 50.0, s)
+        v_d, v_q = dk.applied_voltage(xq, q, x[0], x[1], xq[drive.Q_TH], 10.0, 50.0, s)
         assert (v_d, v_q) == pytest.approx((10.0 * dk.link_voltage(q, s) / 311.0,
                                             50.0 * dk.link_voltage(q, s) / 311.0))
     # sampled: exact at the sampling instant, off by V(t)/V(t_k) later in the period
@@ -73,9 +73,9 @@ def test_dc_link_ripple_and_the_modulators_compensation():
         prof.inverter, dc_compensation='sampled')), 4, 311.0, 1e-3)
     xq2 = drive.initial_state(x, q2)
     dk.drive_sample(x, xq2, q2, 2)                # t_k = 2 ms
-    assert dk.applied_voltage(x, xq2, q2, 10.0, 50.0, 2e-3) == pytest.approx((10.0, 50.0))
+    assert dk.applied_voltage(xq2, q2, x[0], x[1], xq2[drive.Q_TH], 10.0, 50.0, 2e-3) == pytest.approx((10.0, 50.0))
     ratio = dk.link_voltage(q2, 2.9e-3) / dk.link_voltage(q2, 2e-3)
-    assert dk.applied_voltage(x, xq2, q2, 10.0, 50.0, 2.9e-3)[1] == pytest.approx(50.0 * ratio)
+    assert dk.applied_voltage(xq2, q2, x[0], x[1], xq2[drive.Q_TH], 10.0, 50.0, 2.9e-3)[1] == pytest.approx(50.0 * ratio)
 
 
 def test_the_modulator_rotates_the_command_by_its_angle_error():
@@ -85,7 +85,7 @@ def test_the_modulator_rotates_the_command_by_its_angle_error():
     x = np.array([0.0, 0.0, 0.0, th])
     xq = drive.initial_state(x, q)
     dk.drive_sample(x, xq, q, 0)                 # theta_m = 0 (the count), omega_m = 0
-    v_d, v_q = dk.applied_voltage(x, xq, q, 0.0, 100.0, 0.0)
+    v_d, v_q = dk.applied_voltage(xq, q, x[0], x[1], xq[drive.Q_TH], 0.0, 100.0, 0.0)
     d = 4 * (0.0 - th)                           # n_p (theta_mod - theta)
     assert (v_d, v_q) == pytest.approx((-100.0 * math.sin(d), 100.0 * math.cos(d)), rel=1e-12)
 

@@ -45,7 +45,8 @@ the cogging torque A1 sin(N theta) + A2 sin(2 N theta) and the friction
 encoder's count and its last edge's time are updated after every substep.
 
 Noise is counter-based: ``gauss(seed, k, channel)`` is a pure function of its
-arguments (a 32-bit integer hash, Box-Muller), the same in every loop and in Python.
+arguments (a 32-bit integer hash, Marsaglia's polar method), the same in every loop
+and in Python.
 """
 from __future__ import annotations
 
@@ -63,8 +64,8 @@ from pmsm_control.model.pmsm import H_SUB, J, TWO_PI, _derivatives, limit_circle
 
 SQRT3 = math.sqrt(3.0)
 M32 = 0xFFFFFFFF
-# noise channels (two uniforms each; one Box-Muller pair gives both phases)
-CH_I, CH_RES = 0, 2
+# noise channels (each draw of gauss2 owns 64: its polar method's tries)
+CH_I, CH_RES = 0, 64
 #: |angle| below which cos and sin are their Taylor polynomials (to d^6 and d^7: error
 #: below d^8 / 8! = 4e-10 at the bound)
 SMALL_ANGLE = 0.25
@@ -91,20 +92,43 @@ def _fmix32(h):
 
 
 @njit
+def noise_base(seed, k):
+    """The hash of (seed, sample k) every channel of that sample starts from."""
+    return _fmix32(_fmix32((seed & M32) ^ 0x9E3779B9) ^ (k & M32))
+
+
+@njit
+def uniform_at(base, ch):
+    """A uniform number in (0, 1) of channel ch of the sample whose ``noise_base`` is base."""
+    return (_fmix32(base ^ _mul32(ch + 1, 0x27D4EB2F)) + 0.5) * 2.3283064365386963e-10
+
+
+@njit
 def uniform(seed, k, ch):
     """A uniform number in (0, 1), a pure function of (seed, sample k, channel)."""
-    h = _fmix32((seed & M32) ^ 0x9E3779B9)
-    h = _fmix32(h ^ (k & M32))
-    h = _fmix32(h ^ _mul32(ch + 1, 0x27D4EB2F))
-    return (h + 0.5) * 2.3283064365386963e-10          # / 2^32
+    return uniform_at(noise_base(seed, k), ch)
+
+
+@njit
+def gauss2_at(base, ch):
+    """Two independent standard normal numbers: Marsaglia's polar method on channels
+    ch + 2 a, ch + 2 a + 1 (a = 0, 1, ... until a point falls inside the unit circle;
+    ch .. ch + 63 are this draw's; after 32 misses, probability 1e-21, the last pair is
+    taken as it is)."""
+    for a in range(32):
+        u = 2.0 * uniform_at(base, ch + 2 * a) - 1.0
+        v = 2.0 * uniform_at(base, ch + 2 * a + 1) - 1.0
+        r2 = u * u + v * v
+        if 0.0 < r2 < 1.0:
+            f = math.sqrt(-2.0 * math.log(r2) / r2)
+            return u * f, v * f
+    return 0.0, 0.0
 
 
 @njit
 def gauss2(seed, k, ch):
-    """Two independent standard normal numbers (Box-Muller on channels ch, ch + 1)."""
-    r = math.sqrt(-2.0 * math.log(uniform(seed, k, ch)))
-    a = TWO_PI * uniform(seed, k, ch + 1)
-    return r * math.cos(a), r * math.sin(a)
+    """``gauss2_at`` of (seed, sample k)."""
+    return gauss2_at(noise_base(seed, k), ch)
 
 
 @njit
@@ -124,12 +148,26 @@ def small_cos_sin(d):
 
 
 @njit
+def _rotated(c, s, d):
+    """(cos, sin) of a + d from (cos a, sin a) = (c, s), d small (one step of a turning angle)."""
+    cd, sd = small_cos_sin(d)
+    return c * cd - s * sd, s * cd + c * sd
+
+
+@njit
 def cos_sin(xq, th):
-    """(cos th, sin th), computed once per angle (the last one is kept in xq)."""
-    if th != xq[Q_SC_TH]:
+    """(cos th, sin th), kept in xq for the next call: the same angle again costs
+    nothing, an angle close to the last one a small rotation of it (the electrical
+    angle moves by at most a few tenths of a radian per PWM period)."""
+    d = th - xq[Q_SC_TH]
+    if d != 0.0:
+        if abs(d) < 0.1:            # error of a rotation < 0.1^8/8! = 2.5e-13: no drift to speak of
+            c, s = _rotated(xq[Q_SC_C], xq[Q_SC_S], d)
+        else:
+            c, s = math.cos(th), math.sin(th)
         xq[Q_SC_TH] = th
-        xq[Q_SC_C] = math.cos(th)
-        xq[Q_SC_S] = math.sin(th)
+        xq[Q_SC_C] = c
+        xq[Q_SC_S] = s
     return xq[Q_SC_C], xq[Q_SC_S]
 
 
@@ -137,7 +175,8 @@ def cos_sin(xq, th):
 @njit
 def encoder_advance(xq, q, th0, th1, t0, dt):
     """The angle moved from th0 at t0 to th1 at t0 + dt (linearly, within a substep):
-    the count, and the capture timer's latch of the last edge crossed."""
+    the count, and the capture timer's latch of the last edge crossed (the caller
+    keeps the angle, xq[Q_TH])."""
     delta = q[P_DELTA]
     n1 = math.floor(th1 / delta)
     if n1 != xq[Q_COUNT]:
@@ -149,81 +188,124 @@ def encoder_advance(xq, q, th0, th1, t0, dt):
         xq[Q_EDGE_N] = n1
         xq[Q_EDGE] = 1.0
         xq[Q_COUNT] = n1
-    xq[Q_TH] = th1
+
+
+@njit
+def cogging(q, c, s):
+    """Cogging torque [N m] with (c, s) = (cos, sin) of N theta:
+    A1 sin(N theta) + A2 sin(2 N theta)."""
+    return s * (q[P_COG_A1] + 2.0 * q[P_COG_A2] * c)
+
+
+@njit
+def friction(q, omega, inv_ws):
+    """Friction torque [N m] beyond the motor file's B omega: -T_c sat(omega / omega_s)
+    - b omega (inv_ws = 1 / omega_s)."""
+    x = omega * inv_ws
+    sat = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
+    return -q[P_COULOMB] * sat - q[P_VISC] * omega
 
 
 @njit
 def mech_torque(q, omega, c, s):
-    """Cogging and friction [N m] on the rotor, beyond the motor file's B omega, with
-    (c, s) = (cos, sin) of N theta: A1 sin(N theta) + A2 sin(2 N theta) - T_c sat - b omega."""
-    x = omega / q[P_W_S]
-    sat = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
-    return s * (q[P_COG_A1] + 2.0 * q[P_COG_A2] * c) - q[P_COULOMB] * sat - q[P_VISC] * omega
+    """Cogging and friction [N m] on the rotor, beyond the motor file's B omega."""
+    return cogging(q, c, s) + friction(q, omega, 1.0 / q[P_W_S])
+
 
 
 @njit
-def _rotated(c, s, d):
-    """(cos, sin) of a + d from (cos a, sin a) = (c, s), d small (a cogging step)."""
-    cd, sd = small_cos_sin(d)
-    return c * cd - s * sd, s * cd + c * sd
+def _substeps(p, q, xq, a, b, c, th, cc, cs, cnt, edge, u_d, u_q, T_L, n, dt, t0):
+    """n RK4 substeps of dt from t0 (``pmsm_step``'s arithmetic, the drive's mechanics in
+    eq. 2) on the state in locals: returns (a, b, c, th, cc, cs, cnt, edge). (cc, cs):
+    cos, sin of the cogging phase N theta, carried by small rotations; cnt: the encoder
+    count; edge: (th0, th1, t0, dt, count before) of the last substep whose count
+    changed (th0 = NaN: none yet), from which ``_latch`` times the last edge. The
+    cogging torque of a substep is the one at its midpoint angle theta + omega dt/2
+    (the phase N theta moves by at most 0.2 rad per 25 us substep at 1000 r/min and
+    order 72): one evaluation per substep, not four."""
+    mech = q[P_MECH] != 0.0
+    cog = q[P_COG_A1] != 0.0 or q[P_COG_A2] != 0.0
+    enc = q[P_POS] == POS_ENCODER
+    inv_j = 1.0 / p[J]
+    inv_ws = 1.0 / q[P_W_S]
+    delta = q[P_DELTA]
+    N = q[P_COG_N]
+    t_cog = 0.0
+    for s in range(n):
+        if cog:
+            mc, ms = _rotated(cc, cs, N * 0.5 * dt * c)        # at the substep's midpoint
+            t_cog = cogging(q, mc, ms)
+        k1a, k1b, k1c, k1t = _derivatives(p, a, b, c, u_d, u_q, T_L)
+        if mech:
+            k1c += (t_cog + friction(q, c, inv_ws)) * inv_j
+        a2, b2, c2 = a + 0.5 * dt * k1a, b + 0.5 * dt * k1b, c + 0.5 * dt * k1c
+        k2a, k2b, k2c, k2t = _derivatives(p, a2, b2, c2, u_d, u_q, T_L)
+        if mech:
+            k2c += (t_cog + friction(q, c2, inv_ws)) * inv_j
+        a3, b3, c3 = a + 0.5 * dt * k2a, b + 0.5 * dt * k2b, c + 0.5 * dt * k2c
+        k3a, k3b, k3c, k3t = _derivatives(p, a3, b3, c3, u_d, u_q, T_L)
+        if mech:
+            k3c += (t_cog + friction(q, c3, inv_ws)) * inv_j
+        a4, b4, c4 = a + dt * k3a, b + dt * k3b, c + dt * k3c
+        k4a, k4b, k4c, k4t = _derivatives(p, a4, b4, c4, u_d, u_q, T_L)
+        if mech:
+            k4c += (t_cog + friction(q, c4, inv_ws)) * inv_j
+        a += dt / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
+        b += dt / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
+        c += dt / 6.0 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
+        th1 = th + dt / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
+        if enc:
+            n1 = float(math.floor(th1 / delta))      # as encoder_advance counts
+            if n1 != cnt:
+                edge = (th, th1, t0 + s * dt, dt, cnt)
+                cnt = n1
+        if cog:
+            cc, cs = _rotated(cc, cs, N * (th1 - th))
+        th = th1
+    return a, b, c, th, cc, cs, cnt, edge
+
+
+@njit
+def _latch(xq, q, cnt, edge):
+    """The encoder's state after substeps: its count and the capture timer's latch of
+    the last edge crossed (``encoder_advance`` of the last substep that crossed one)."""
+    th0, th1, t0, dt, before = edge
+    if th0 == th0:                         # not NaN: an edge was crossed
+        xq[Q_COUNT] = before
+        encoder_advance(xq, q, th0, th1, t0, dt)
+    xq[Q_COUNT] = cnt
+
+
+NO_EDGE = (math.nan, 0.0, 0.0, 0.0, 0.0)
 
 
 @njit
 def drive_rk4(x, p, xq, q, u_d, u_q, T_L, h, t0):
     """``pmsm_step``'s RK4 over h (voltage already applied: no limit here) with the
-    drive's mechanics in eq. (2), the unwrapped angle in xq and the encoder after each
-    substep; x[3] gets the wrapped angle. The cogging's phase N theta is evaluated
-    once (cos, sin) and carried through the stages and substeps by small rotations."""
+    drive's mechanics (``_substeps``), the unwrapped angle in xq and the encoder; x[3]
+    gets the wrapped angle."""
     n = int(math.ceil(h / p[H_SUB] - 1e-9))
     if n < 1:
         n = 1
-    dt = h / n
-    mech = q[P_MECH] != 0.0
-    inv_j = 1.0 / p[J]
-    a, b, c, th = x[0], x[1], x[2], xq[Q_TH]
-    enc = q[P_POS] == POS_ENCODER
+    th = xq[Q_TH]
     N = q[P_COG_N]
-    cc, cs = 1.0, 0.0
-    if mech:
-        cc, cs = math.cos(N * th), math.sin(N * th)
-    for s in range(n):
-        k1a, k1b, k1c, k1t = _derivatives(p, a, b, c, u_d, u_q, T_L)
-        if mech:
-            k1c += mech_torque(q, c, cc, cs) * inv_j
-        a2, b2, c2 = a + 0.5 * dt * k1a, b + 0.5 * dt * k1b, c + 0.5 * dt * k1c
-        d2 = 0.5 * dt * k1t
-        k2a, k2b, k2c, k2t = _derivatives(p, a2, b2, c2, u_d, u_q, T_L)
-        if mech:
-            c_, s_ = _rotated(cc, cs, N * d2)
-            k2c += mech_torque(q, c2, c_, s_) * inv_j
-        a3, b3, c3 = a + 0.5 * dt * k2a, b + 0.5 * dt * k2b, c + 0.5 * dt * k2c
-        d3 = 0.5 * dt * k2t
-        k3a, k3b, k3c, k3t = _derivatives(p, a3, b3, c3, u_d, u_q, T_L)
-        if mech:
-            c_, s_ = _rotated(cc, cs, N * d3)
-            k3c += mech_torque(q, c3, c_, s_) * inv_j
-        a4, b4, c4 = a + dt * k3a, b + dt * k3b, c + dt * k3c
-        d4 = dt * k3t
-        k4a, k4b, k4c, k4t = _derivatives(p, a4, b4, c4, u_d, u_q, T_L)
-        if mech:
-            c_, s_ = _rotated(cc, cs, N * d4)
-            k4c += mech_torque(q, c4, c_, s_) * inv_j
-        a += dt / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
-        b += dt / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
-        c += dt / 6.0 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
-        dth = dt / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
-        if enc:
-            encoder_advance(xq, q, th, th + dth, t0 + s * dt, dt)
-        if mech:
-            cc, cs = _rotated(cc, cs, N * dth)
-        th += dth
+    a, b, c, th, cc, cs, cnt, edge = _substeps(p, q, xq, x[0], x[1], x[2], th,
+                                               math.cos(N * th), math.sin(N * th),
+                                               xq[Q_COUNT], NO_EDGE, u_d, u_q, T_L, n, h / n,
+                                               t0)
+    _store(x, xq, a, b, c, th)
+    if q[P_POS] == POS_ENCODER:
+        _latch(xq, q, cnt, edge)
+
+
+@njit
+def _store(x, xq, a, b, c, th):
     x[0] = a
     x[1] = b
     x[2] = c
     xq[Q_TH] = th
-    x[3] = th - TWO_PI * math.floor(th / TWO_PI)
-    if x[3] >= TWO_PI:
-        x[3] = 0.0
+    w = th - TWO_PI * math.floor(th / TWO_PI)
+    x[3] = 0.0 if w >= TWO_PI else w
 
 
 # -- the inverter ----------------------------------------------------------------------
@@ -259,9 +341,10 @@ def voltage_error(q, i_d, i_q, co, si, v_link):
 
 
 @njit
-def applied_voltage(x, xq, q, u_d, u_q, t):
+def applied_voltage(xq, q, i_d, i_q, th, u_d, u_q, t):
     """The dq voltage the power stage applies over the PWM period starting at t for the
-    (already limited) command (u_d, u_q): modulator angle, DC link, dead time."""
+    (already limited) command (u_d, u_q), the machine at currents (i_d, i_q) and
+    angle th: modulator angle, DC link, dead time."""
     n_p = q[P_N_P]
     v_link = link_voltage(q, t)
     v_d, v_q = u_d, u_q
@@ -269,22 +352,22 @@ def applied_voltage(x, xq, q, u_d, u_q, t):
         k = v_link / xq[Q_VREF]
         v_d, v_q = limit_circle(v_d * k, v_q * k, v_link / SQRT3)
     if q[P_MOD] != 0.0:
-        d = n_p * (xq[Q_M_TH] + xq[Q_M_W] * (t - xq[Q_M_T]) - xq[Q_TH])
+        d = n_p * (xq[Q_M_TH] + xq[Q_M_W] * (t - xq[Q_M_T]) - th)
         co, si = small_cos_sin(d)
         v_d, v_q = co * v_d - si * v_q, si * v_d + co * v_q
     if q[P_INV] != 0.0:
-        co, si = cos_sin(xq, n_p * xq[Q_TH])
-        e_d, e_q = voltage_error(q, x[0], x[1], co, si, v_link)
+        co, si = cos_sin(xq, n_p * th)
+        e_d, e_q = voltage_error(q, i_d, i_q, co, si, v_link)
         v_d += e_d
         v_q += e_q
     return v_d, v_q
 
 
 @njit
-def _capture(x, xq):
-    xq[Q_CAP_ID] = x[0]
-    xq[Q_CAP_IQ] = x[1]
-    xq[Q_CAP_TH] = xq[Q_TH]
+def _capture(xq, i_d, i_q, th):
+    xq[Q_CAP_ID] = i_d
+    xq[Q_CAP_IQ] = i_q
+    xq[Q_CAP_TH] = th
     xq[Q_CAP] = 1.0
 
 
@@ -292,25 +375,52 @@ def _capture(x, xq):
 def drive_pieces(x, p, xq, q, u_d, u_q, T_L, k, j0, j1, h, i_trip):
     """PWM periods j0..j1-1 (each h s) of control period k on one held command:
     (next period, tripped, command after the inverter's circle). Stops after a
-    period that ends with |i_dq| > i_trip (pass inf for no trip)."""
+    period that ends with |i_dq| > i_trip (pass inf for no trip). The state stays in
+    locals over all the periods of the call (written back at its end)."""
     u_d, u_q = limit_voltage(p, u_d, u_q)
-    t_k = k * q[P_TS]
-    t_cap = t_k + q[P_TS] - q[P_ADVANCE]
+    Ts = q[P_TS]
+    t_k = k * Ts
+    adv = q[P_ADVANCE]
+    t_cap = t_k + Ts - adv
+    h_sub = p[H_SUB]
+    n = int(math.ceil(h / h_sub - 1e-9))
+    if n < 1:
+        n = 1
+    a, b, c, th = x[0], x[1], x[2], xq[Q_TH]
+    N = q[P_COG_N]
+    cc, cs = 1.0, 0.0
+    if q[P_COG_A1] != 0.0 or q[P_COG_A2] != 0.0:
+        cc, cs = math.cos(N * th), math.sin(N * th)
+    cnt, edge = xq[Q_COUNT], NO_EDGE
+    tripped = False
+    j_end = j1
     for j in range(j0, j1):
         t0 = t_k + j * h
-        v_d, v_q = applied_voltage(x, xq, q, u_d, u_q, t0)
-        if q[P_ADVANCE] > 0.0 and t0 < t_cap <= t0 + h * (1.0 + 1e-9):
+        v_d, v_q = applied_voltage(xq, q, a, b, th, u_d, u_q, t0)
+        if adv > 0.0 and t0 < t_cap <= t0 + h * (1.0 + 1e-9):
             h1 = t_cap - t0                     # the sampling instant is inside this period
             if h1 > 0.0:
-                drive_rk4(x, p, xq, q, v_d, v_q, T_L, h1, t0)
-            _capture(x, xq)
-            if h - h1 > 1e-12 * h:
-                drive_rk4(x, p, xq, q, v_d, v_q, T_L, h - h1, t_cap)
+                m = max(1, int(math.ceil(h1 / h_sub - 1e-9)))
+                a, b, c, th, cc, cs, cnt, edge = _substeps(p, q, xq, a, b, c, th, cc, cs, cnt,
+                                                           edge, v_d, v_q, T_L, m, h1 / m, t0)
+            _capture(xq, a, b, th)
+            h2 = h - h1
+            if h2 > 1e-12 * h:
+                m = max(1, int(math.ceil(h2 / h_sub - 1e-9)))
+                a, b, c, th, cc, cs, cnt, edge = _substeps(p, q, xq, a, b, c, th, cc, cs, cnt,
+                                                           edge, v_d, v_q, T_L, m, h2 / m,
+                                                           t_cap)
         else:
-            drive_rk4(x, p, xq, q, v_d, v_q, T_L, h, t0)
-        if math.sqrt(x[0] * x[0] + x[1] * x[1]) > i_trip:
-            return j + 1, True, u_d, u_q
-    return j1, False, u_d, u_q
+            a, b, c, th, cc, cs, cnt, edge = _substeps(p, q, xq, a, b, c, th, cc, cs, cnt,
+                                                       edge, v_d, v_q, T_L, n, h / n, t0)
+        if math.sqrt(a * a + b * b) > i_trip:
+            tripped = True
+            j_end = j + 1
+            break
+    _store(x, xq, a, b, c, th)
+    if q[P_POS] == POS_ENCODER:
+        _latch(xq, q, cnt, edge)
+    return j_end, tripped, u_d, u_q
 
 
 @njit
@@ -324,7 +434,7 @@ def drive_coast_angle(x, xq, q, th_before, t0, h):
         encoder_advance(xq, q, xq[Q_TH], th1, t0, h)
     xq[Q_TH] = th1
     if q[P_ADVANCE] > 0.0:
-        _capture(x, xq)
+        _capture(xq, x[0], x[1], th1)
 
 
 # -- the measurement -----------------------------------------------------------------------
@@ -348,7 +458,7 @@ def sense_currents(xq, q, i_d, i_q, th_e, th_e_m, seed, k):
     sigma = q[P_NOISE]
     n_a, n_b = 0.0, 0.0
     if sigma > 0.0:
-        n_a, n_b = gauss2(seed, k, CH_I)
+        n_a, n_b = gauss2(seed, k, CH_I)                # both phases from one draw
         n_a *= sigma
         n_b *= sigma
     m_a = _adc((1.0 + q[P_GAIN_A]) * i_a + q[P_OFF_A] + n_a, q[P_LSB], q[P_RANGE])
