@@ -32,3 +32,5 @@ motor_sim:
       resend_timeout: 0.1  # [s] wall time before a sample is sent again (read-only)
       max_resends: 5  # resends before a period runs without an answer (read-only)
       run_until: -1.0  # [s] hold point: sample k is sent only while k Ts < run_until (negative: none); real time: the clock starts and stops there; also on /motor_sim/run_until
+    drive:
+      profile: ideal  # drive profile: a name of config/drives/ (ideal, servo_2500, ...) or a YAML file (read-only)

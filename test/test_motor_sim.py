@@ -186,6 +186,116 @@ def test_load_set_through_the_parameter_service_and_disables_answering_in_lockst
         node.destroy_node()
 
 
+def test_a_real_drive_sends_what_it_measures_and_keeps_the_truth_on_its_topic(rig, ros):
+    """drive.profile servo_2500: the feedback frames carry the drive's measurement
+    (encoder angle, M/T speed, sensed currents), /motor_sim/true_state the plant's
+    truth; both equal, sample by sample, the same Inverter and drive run in this
+    process on the same commands (the feedback to its CAN resolution). A live drive
+    value out of range, or one the drive cannot take, is refused with its reason; a
+    read-only one is refused; a good one is taken."""
+    import math
+
+    import numpy as np
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from std_msgs.msg import Float64MultiArray
+
+    from pmsm_control.config_files import package_config
+    from pmsm_control.model.drive import named_profile
+    from pmsm_control.model.inverter import Inverter, InverterSettings
+    from pmsm_control.model.params import load_motor_file
+    from pmsm_control.nodes.ros_msgs import OBSERVED_QOS
+    from pmsm_control.nodes.true_state import TRUE_STATE_FIELDS, TRUE_STATE_TOPIC, unpack_rows
+
+    start, b, tmp = rig
+    node = rclpy.create_node('motor_sim_drive_rig')
+    rows = []
+    node.create_subscription(Float64MultiArray, TRUE_STATE_TOPIC,
+                             lambda m: rows.extend(unpack_rows(m)), OBSERVED_QOS)
+    try:
+        servo = named_profile('servo_2500')
+        motor, limits = load_motor_file(package_config('motor.yaml'))
+        # compiled before motor_sim waits on this test's answers (its resend limit)
+        Inverter(motor, limits, InverterSettings(), servo).warm_up()
+        child, ctrl = start('mode:=lockstep', 'drive.profile:=servo_2500',
+                            'true_state_batch:=10')
+        deadline = time.monotonic() + 60
+        while node.count_publishers(TRUE_STATE_TOPIC) < 1:
+            rclpy.spin_once(node, timeout_sec=0.1)
+            assert time.monotonic() < deadline, 'motor_sim publishing its true state'
+        twin = Inverter(motor, limits, InverterSettings(), servo)
+        # the voltage motor_sim decodes from the frame
+        _, data = PROTO.encode_command(0, 0, 0.0, 3.0, True)
+        u_q = PROTO.decode(PROTO.command_id, data).u_q
+        fb, want = [], []
+        k, omega, theta, i_d, i_q = ctrl.next_sample(30.0)
+        time.sleep(0.5)                      # motor_sim matched this node's subscription
+        for _ in range(120):
+            rclpy.spin_once(node, timeout_sec=0.0)
+            fb.append((omega, theta, i_d, i_q))
+            s = twin.sample()
+            want.append((s.omega, s.theta, s.i_d, s.i_q))
+            ctrl.command(k, 0.0, 3.0)
+            twin.command(0.0, u_q, True, at=0.0)
+            twin.advance()
+            k, omega, theta, i_d, i_q = ctrl.next_sample(after=k)
+        fb, want = np.array(fb), np.array(want)
+        # what the drive measures, to the frames' resolution (half a step, config/pmsm_drive.dbc)
+        for col, lsb in enumerate((1e-4, PROTO.theta_lsb, 1e-3, 1e-3)):
+            bad = np.nonzero(np.abs(fb[:, col] - want[:, col]) > 0.5 * lsb + 1e-9)[0]
+            assert len(bad) == 0, (col, bad[:5], fb[bad[:3]], want[bad[:3]])
+        deadline = time.monotonic() + 30
+        while len(rows) < 100 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        f = {name: i for i, name in enumerate(TRUE_STATE_FIELDS)}
+        true = np.array(rows[:100])
+        assert list(true[:, f['k']]) == list(range(100))
+        # the truth on its topic: the plant's state, not the measurement
+        twin2 = Inverter(motor, limits, InverterSettings(), servo)
+        truth = []
+        for _ in range(100):
+            s = twin2.true_sample()
+            truth.append((s.omega, s.i_q))
+            twin2.sample()
+            twin2.command(0.0, u_q, True, at=0.0)
+            twin2.advance()
+        truth = np.array(truth)
+        assert np.allclose(true[:, f['omega']], truth[:, 0], rtol=0, atol=1e-9)
+        assert np.allclose(true[:, f['i_q']], truth[:, 1], rtol=0, atol=1e-9)
+        # and they differ as a drive's do: the angle on the encoder's grid, noisy currents
+        delta = 2 * math.pi / servo.position.counts
+        assert np.all(np.abs(fb[:, 1] / delta - np.round(fb[:, 1] / delta)) * delta
+                      <= 0.5 * PROTO.theta_lsb + 1e-9)
+        err = fb[:100, 3] - true[:, f['i_q']]
+        assert 0.005 < np.std(err) < 0.1, np.std(err)      # sigma 18 mA per phase, 12-bit ADC
+        # live drive values: refused with the reason, or taken
+        client = AsyncParameterClient(node, 'motor_sim')
+        assert client.wait_for_services(30.0)
+
+        def set_param(name, value):
+            fut = client.set_parameters([Parameter(name, value=value)])
+            while not fut.done():
+                rclpy.spin_once(node, timeout_sec=0.1)
+            return fut.result().results[0]
+        r = set_param('drive.current.noise', -0.5)
+        assert not r.successful and 'drive.current.noise' in r.reason, r.reason
+        r = set_param('drive.inverter.dead_time', 6e-5)     # in range, but 60 % of a PWM period
+        assert not r.successful and 'drive.inverter.dead_time' in r.reason \
+            and 'half a PWM period' in r.reason, r.reason
+        r = set_param('drive.position.lines', 1000)
+        assert not r.successful and 'read-only' in r.reason, r.reason
+        assert set_param('drive.current.noise', 0.0).successful
+        ctrl.command(k, 0.0, 3.0)                 # the change acts from the next period
+        ctrl.next_sample(after=k)
+        child.stop()
+        stats = json.loads((tmp / 'stats.json').read_text())
+        assert stats['drive'] == 'servo_2500+inline' and stats['drive_seed'] == 1, stats
+        assert stats['unanswered'] == 0, stats       # lockstep held: the twin's timing
+    finally:
+        node.destroy_node()
+
+
 def test_hold_point_then_realtime_style_release(rig):
     start, b, tmp = rig
     child, ctrl = start('mode:=lockstep', 'lockstep.run_until:=0.0045')
@@ -227,6 +337,9 @@ BAD = [
     ('motor_file:=/nonexistent/motor.yaml', '/nonexistent/motor.yaml'),
     ('dbc_file:=/nonexistent/x.dbc', 'dbc_file'),
     ('i_trip:=abc', 'i_trip'),
+    ('drive.profile:=servo_9999', 'drive.profile'),
+    ('drive.current.noise:=-0.1', 'drive.current.noise'),
+    ('drive.position.lines:=0', 'drive.position.lines'),
 ]
 
 

@@ -40,6 +40,19 @@ valid command for ``watchdog_timeout`` while ENABLED). A latched fault is cleare
 by a disable/enable cycle: a command with enable = 0 received after the fault,
 then one with enable = 1 (the DBC's "a 0 to 1 edge clears a latched fault").
 The watchdog only runs while ENABLED: a disabled drive expects no commands.
+
+The drive between the controller and the machine (``drive``, a DriveProfile of
+model/drive.py; default ``ideal``): with a real drive the plant is advanced by the
+drive's power stage and mechanics (``drive_pieces``: modulator angle, DC link, dead
+time, cogging and friction; with the gates off ``coast_step`` and the encoder
+following the rotor), and ``sample()`` is what the drive *measures* at t_k
+(``drive_sample``: encoder angle, estimated speed, sensed currents), taken once per
+sample, as the offline simulator takes it (experiments/simulate.py), so that
+lockstep with the same drive and seed reproduces the offline run. ``true_sample()``
+is the plant's true state (motor_sim's /motor_sim/true_state). The ideal drive
+measures the true state and runs ``pmsm_step``, exactly as before the drive model.
+The cogging and friction of the drive's mechanics act with the gates on only
+(``coast_step`` knows the motor file's B).
 """
 from __future__ import annotations
 
@@ -52,6 +65,10 @@ import numpy as np
 from pmsm_control._jit import njit
 from pmsm_control.config_errors import ConfigError, check_number
 from pmsm_control.drive_interface import NO_FAULT, DriveState, Fault
+from pmsm_control.model.drive import (IDEAL, P_DELTA, P_MT_CLOCK, P_PLL_KI, P_PLL_KP, P_POS,
+                                      P_RES_Q, P_SPEED, P_TS, DriveProfile, initial_state,
+                                      pack_drive)
+from pmsm_control.model.drive_kernels import drive_coast_angle, drive_pieces, drive_sample
 from pmsm_control.model.params import DriveLimits, MotorParams
 from pmsm_control.node_params import param_range
 from pmsm_control.model.pmsm import I_D, I_Q, OMEGA, THETA, pack_plant, pmsm_step
@@ -60,6 +77,9 @@ DISABLED, ENABLED, FAULT = DriveState.DISABLED, DriveState.ENABLED, DriveState.F
 OVERCURRENT, COMMAND_TIMEOUT = Fault.OVERCURRENT, Fault.COMMAND_TIMEOUT
 
 TWO_PI = 2.0 * math.pi
+
+#: the drive parameters (model/drive.py, pq) whose change restarts the drive's state
+_STRUCTURE = (P_POS, P_DELTA, P_RES_Q, P_SPEED, P_MT_CLOCK, P_PLL_KP, P_PLL_KI, P_TS)
 
 # indices into the coast parameter vector (pack_coast)
 _C_LD, _C_LQ, _C_PHI, _C_LDQ, _C_J, _C_B, _C_NP, _C_UMAX = range(8)
@@ -181,6 +201,33 @@ def run_pieces(x, p, q, gates_on, u_d, u_q, T_L, h, j0, j1, i_trip):
     return j1, False, ud, uq
 
 
+@njit
+def run_drive_pieces(x, p, q, xq, pq, gates_on, u_d, u_q, T_L, k, h, j0, j1, i_trip):
+    """``run_pieces`` behind a real drive (state xq, parameters pq; model/drive.py):
+    PWM pieces j0..j1-1 of control period k. Gates on: ``drive_pieces`` (it stops after
+    the piece that exceeds ``i_trip``); gates off: ``coast_step`` per piece with the
+    drive's angle and encoder following the rotor."""
+    if gates_on:
+        return drive_pieces(x, p, xq, pq, u_d, u_q, T_L, k, j0, j1, h, i_trip)
+    t_k = k * pq[P_TS]
+    for j in range(j0, j1):
+        th0 = x[3]
+        coast_step(x, q, T_L, h)
+        drive_coast_angle(x, xq, pq, th0, t_k + j * h, h)
+    return j1, False, 0.0, 0.0
+
+
+def check_drive(drive: DriveProfile, settings: InverterSettings, key: str = 'drive') -> None:
+    """ConfigError if a real ``drive`` does not fit the inverter's timing: its PWM
+    frequency must be the inverter's 1 / pwm_period (the dead-time error scales with it)."""
+    if drive.is_ideal:
+        return
+    f = drive.inverter.pwm_frequency
+    if abs(f * settings.pwm_period - 1.0) > 1e-9:
+        raise ConfigError(f'{key}.inverter.pwm_frequency',
+                          f'must be 1 / pwm_period = {1.0 / settings.pwm_period:g} Hz, got {f:g}')
+
+
 class Inverter:
     """The simulated inverter (module docstring): commands in, samples out.
 
@@ -189,13 +236,20 @@ class Inverter:
     of each period and at each command that takes effect within it.
     """
 
-    def __init__(self, motor: MotorParams, limits: DriveLimits, settings: InverterSettings):
+    def __init__(self, motor: MotorParams, limits: DriveLimits, settings: InverterSettings,
+                 drive: DriveProfile = IDEAL):
         settings.validate()
         self.settings = settings
         self.limits = limits
         self.load_torque = 0.0
-        self.set_motor(motor)
         self.x = np.zeros(4, dtype=np.float64)
+        self.set_motor(motor)
+        self.xq: np.ndarray | None = None     # the real drive's state (None: ideal)
+        self.pq: np.ndarray | None = None
+        self._meas: tuple | None = None       # drive_sample's (i_d, i_q, omega, theta) at ...
+        self._meas_k = -1                     # ... this sample
+        self._next_drive: DriveProfile | None = None
+        self.set_drive(drive)
         self.k = 0
         self.state = DISABLED
         self.faults = NO_FAULT
@@ -217,6 +271,37 @@ class Inverter:
         for gates_on in (True, False):
             run_pieces(x, self.p, self.q, gates_on, 0.0, 0.0, 0.0,
                        self.settings.pwm_period, 0, 1, self.settings.i_trip)
+        if self.pq is not None:
+            xq = self.xq.copy()
+            drive_sample(x, xq, self.pq, 0)
+            for gates_on in (True, False):
+                run_drive_pieces(x, self.p, self.q, xq, self.pq, gates_on, 0.0, 0.0, 0.0, 0,
+                                 self.settings.pwm_period, 0, 1, self.settings.i_trip)
+
+    def set_drive(self, drive: DriveProfile) -> None:
+        """The drive between controller and machine (model/drive.py); ConfigError if it
+        does not fit the inverter (``check_drive``). The plant's state is kept; a drive
+        taking over from the ideal one starts from the plant's angle with no edge seen,
+        one replacing a real drive keeps its state (encoder count, estimators), so
+        that a live change of a magnitude (noise, dead time, friction) changes only it."""
+        check_drive(drive, self.settings)
+        self.drive = drive
+        if drive.is_ideal:
+            self.xq = self.pq = None
+            return
+        pq = pack_drive(drive, self.motor.n_p, self.limits.V_dc, self.settings.Ts)
+        if self.xq is None or self.pq is None or any(
+                pq[i] != self.pq[i] for i in _STRUCTURE):
+            self.xq = initial_state(self.x, pq)
+        self.pq = pq
+
+    def request_drive(self, drive: DriveProfile) -> None:
+        """``set_drive`` at the start of the next period (from another thread: a live
+        parameter change while the clock runs); checked now (ConfigError)."""
+        check_drive(drive, self.settings)
+        if not drive.is_ideal:
+            pack_drive(drive, self.motor.n_p, self.limits.V_dc, self.settings.Ts)
+        self._next_drive = drive
 
     def set_motor(self, motor: MotorParams) -> None:
         """Change the true plant (parameter-variation experiments); state is kept."""
@@ -270,6 +355,12 @@ class Inverter:
         """Integrate one control period [t_k, t_k + Ts); then k -> k + 1."""
         s = self.settings
         n = s.pieces
+        if self._next_drive is not None:
+            drive, self._next_drive = self._next_drive, None
+            self.set_drive(drive)     # sample k was measured by the old drive (or is now)
+        real = self.pq is not None
+        if real:
+            self._measure()          # the drive samples at t_k before the period runs
         self._pending.sort(key=lambda c: c[0])
         j = 0
         while j < n:
@@ -279,9 +370,16 @@ class Inverter:
             # one compiled call up to the next command (or the trip, or the period end)
             stop = min(self._pending[0][0], n) if self._pending else n
             self.load_applied = self.load_torque
-            j, tripped, u_d, u_q = run_pieces(self.x, self.p, self.q, self.state == ENABLED,
-                                              self.u[0], self.u[1], self.load_torque,
-                                              s.pwm_period, j, stop, s.i_trip)
+            if real:
+                j, tripped, u_d, u_q = run_drive_pieces(
+                    self.x, self.p, self.q, self.xq, self.pq, self.state == ENABLED,
+                    self.u[0], self.u[1], self.load_torque, self.k, s.pwm_period, j, stop,
+                    s.i_trip)
+            else:
+                j, tripped, u_d, u_q = run_pieces(self.x, self.p, self.q,
+                                                  self.state == ENABLED, self.u[0], self.u[1],
+                                                  self.load_torque, s.pwm_period, j, stop,
+                                                  s.i_trip)
             self.u_applied = (u_d, u_q)
             if tripped:
                 self._trip(OVERCURRENT)
@@ -293,15 +391,34 @@ class Inverter:
             self._trip(COMMAND_TIMEOUT)
 
     def sample(self) -> InverterSample:
-        """The measurement at t_k (what the feedback frames carry)."""
+        """The measurement at t_k (what the feedback frames carry): the drive's
+        (``drive_sample``, taken once per sample), the true state for the ideal drive."""
+        if self.pq is None:
+            return self.true_sample()
+        i_d, i_q, omega, theta = self._measure()
+        return InverterSample(self.k, self.t, omega, theta, i_d, i_q, self.limits.V_dc,
+                              self.state, self.faults)
+
+    def true_sample(self) -> InverterSample:
+        """The plant's true state at t_k."""
         x = self.x
         return InverterSample(self.k, self.t, float(x[OMEGA]), float(x[THETA]),
                               float(x[I_D]), float(x[I_Q]), self.limits.V_dc,
                               self.state, self.faults)
 
+    def _measure(self) -> tuple:
+        if self._meas_k != self.k:
+            m = drive_sample(self.x, self.xq, self.pq, self.k)
+            self._meas = tuple(float(v) for v in m)
+            self._meas_k = self.k
+        return self._meas
+
     def reset(self, omega: float = 0.0) -> None:
         """Back to rest (or spinning at ``omega``), disabled, no faults, k = 0."""
         self.x[:] = (0.0, 0.0, omega, 0.0)
+        if self.pq is not None:
+            self.xq = initial_state(self.x, self.pq)
+        self._meas_k = -1
         self.k = 0
         self.state = DISABLED
         self.faults = NO_FAULT

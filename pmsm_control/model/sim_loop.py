@@ -73,7 +73,7 @@ class _Loop:
         self._send = send
         self._receive = receive
         self.now = now
-        # called after each integrated period with the sample it started from (also
+        # called after each integrated period with the true state it started from (also
         # for periods a late real-time wake-up integrated without sending feedback)
         self._on_period = on_period
         self._sent_at = [math.nan] * COUNTER_MODULO   # send time by feedback counter
@@ -88,7 +88,7 @@ class _Loop:
         return sample
 
     def _advance(self) -> None:
-        sample = self.inverter.sample() if self._on_period else None
+        sample = self.inverter.true_sample() if self._on_period else None
         self.inverter.advance()
         self.periods += 1
         if sample is not None:

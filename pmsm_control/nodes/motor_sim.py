@@ -10,6 +10,10 @@ rig adds to a drive: the load torque (/load_torque, a dynamometer), the lockstep
 hold point (/motor_sim/run_until), the true plant state (/motor_sim/true_state,
 for diagnostics and the closed_loop trace) and /diagnostics.
 
+The drive (``drive.profile`` and inline ``drive.*`` values, model/drive.py): the
+feedback frames carry what that drive *measures* (encoder angle, estimated speed,
+sensed currents), as a real inverter's do; /motor_sim/true_state keeps the truth.
+
     ros2 run pmsm_control motor_sim --ros-args -p interface:=socketcan -p channel:=vcan0
 """
 from __future__ import annotations
@@ -41,7 +45,8 @@ from pmsm_control.drive_interface import COUNTER_MODULO, DriveState, Fault, faul
 from pmsm_control.model.inverter import Inverter
 from pmsm_control.model.params import load_motor_file
 from pmsm_control.model.sim_loop import LockstepLoop, RealtimeLoop, ReceivedCommand
-from pmsm_control.nodes.motor_sim_params import PlantScales, build_config, parameter_specs
+from pmsm_control.nodes.motor_sim_params import (PlantScales, base_profile, build_config,
+                                                 drive_specs, parameter_specs)
 from pmsm_control.nodes.ros_msgs import DIAGNOSTICS_QOS, OBSERVED_QOS, SETPOINT_QOS, drain
 from pmsm_control.nodes.ros_params import declare
 from pmsm_control.nodes.true_state import (LOAD_TOPIC, RUN_UNTIL_TOPIC,  # noqa: F401
@@ -58,7 +63,10 @@ class MotorSim(Node):
     def __init__(self):
         super().__init__('motor_sim')
         self._values = declare(self, parameter_specs())
-        cfg = build_config(self._values)              # ConfigError: main() exits 2
+        # the drive's values default to the profile's: what the node is given overrides
+        base = base_profile(self._values)            # ConfigError: main() exits 2
+        self._values.update(declare(self, drive_specs(base)))
+        cfg = build_config(self._values, base)       # ConfigError: main() exits 2
         sim, settings, self._lockstep = cfg.sim, cfg.inverter, cfg.lockstep
         self.mode = sim.mode
         self.Ts = settings.Ts
@@ -74,7 +82,8 @@ class MotorSim(Node):
             self.protocol = DriveProtocol(sim.dbc_file or None)
         except ProtocolError as exc:
             raise ConfigError('dbc_file', str(exc)) from None
-        self.inverter = Inverter(self._true_motor(self._scales), self.limits, settings)
+        self.inverter = Inverter(self._true_motor(self._scales), self.limits, settings,
+                                 cfg.drive)
         self.inverter.load_torque = sim.load_torque
         self.inverter.warm_up()       # numba before the clock starts, not in its first period
         self.count = dict(invalid_frames=0, other_frames=0, error_frames=0,
@@ -108,7 +117,8 @@ class MotorSim(Node):
         self._t_last = math.nan       # ... and of the end of the latest one
         self.thread = threading.Thread(target=self._run, name='inverter-clock', daemon=True)
         self.get_logger().info(
-            f'{self.mode} inverter, Ts {self.Ts:g} s, on {sim.interface} {sim.channel}')
+            f'{self.mode} inverter, Ts {self.Ts:g} s, drive {cfg.drive.name} '
+            f'(seed {cfg.drive.seed}), on {sim.interface} {sim.channel}')
 
     def _true_motor(self, scales: PlantScales):
         f = scales.factors()
@@ -255,8 +265,9 @@ class MotorSim(Node):
         self._run_until = float(msg.data)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        """Live parameters (load_torque, plant.*, lockstep.run_until; the others are
-        read-only): the whole set validated, then applied."""
+        """Live parameters (load_torque, plant.*, lockstep.run_until, the drive's
+        magnitudes; the others are read-only): the whole set validated, then applied
+        (a drive change at the start of the next period)."""
         params = [p for p in params if p.name in self._values]
         values = dict(self._values)
         values.update((p.name, p.value) for p in params)
@@ -264,6 +275,9 @@ class MotorSim(Node):
             cfg = build_config(values)
             motor = self._true_motor(cfg.plant)
             motor.validate('plant')
+            drive_changed = cfg.drive.values() != self.inverter.drive.values()
+            if drive_changed:
+                self.inverter.request_drive(cfg.drive)
         except (ConfigError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         changed = {p.name for p in params}
@@ -276,6 +290,8 @@ class MotorSim(Node):
             self._scales = cfg.plant
             self.inverter.set_motor(motor)
             self.get_logger().info(f'true plant now {motor}')
+        if drive_changed:
+            self.get_logger().info(f'drive now {cfg.drive.name}: {cfg.drive.values()}')
         return SetParametersResult(successful=True)
 
     def figures(self, window: int | None = None) -> dict:
@@ -287,7 +303,8 @@ class MotorSim(Node):
         lat = np.asarray(recent) if recent else np.array([math.nan])
         lat_p50, lat_p99 = np.percentile(lat, [50, 99])     # one partition for both
         wall = self._t_last - self._t_start     # NaN before the first period
-        out = dict(mode=self.mode, k=inv.k, t=inv.t, periods=loop.periods, wall_s=wall,
+        out = dict(mode=self.mode, drive=inv.drive.name, drive_seed=inv.drive.seed,
+                   k=inv.k, t=inv.t, periods=loop.periods, wall_s=wall,
                    periods_per_s=loop.periods / wall if wall > 0 else math.nan,  # NaN > 0 is False
                    state=inv.state.name, faults=fault_names(inv.faults), trips=inv.trips,
                    commands=inv.commands, stale_answers=loop.stale,

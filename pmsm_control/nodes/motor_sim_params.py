@@ -4,7 +4,14 @@
 - ``InverterSettings`` (top level, model/inverter.py): timing and protection;
 - ``PlantScales`` (``plant.``): factors on the true plant (the controller keeps the
   nominal model of the motor file);
-- ``LockstepSettings`` (``lockstep.``): resends and the hold point.
+- ``LockstepSettings`` (``lockstep.``): resends and the hold point;
+- the drive (``drive.``, model/drive.py): ``drive.profile`` names the profile
+  (config/drives/NAME.yaml or a file), and every ``drive.<section>.<field>`` of it and
+  ``drive.seed`` is a parameter too, declared with the profile's value as its
+  default, so that a value given to the node is an inline override of the profile
+  (``drive_specs``). The magnitudes (noise, offsets, gains, dead time, drops, ripple,
+  cogging, friction) are live; the structure (sensor kinds, lines, estimator, ADC,
+  PWM frequency, seed) is read at start-up.
 
 Live (a test rig changes them while the motor runs): ``load_torque``, ``plant.*``,
 ``lockstep.run_until``; everything else takes effect at start-up (read-only).
@@ -19,7 +26,9 @@ from typing import NamedTuple
 
 from pmsm_control import node_params
 from pmsm_control.config_errors import ConfigError
-from pmsm_control.model.inverter import InverterSettings
+from pmsm_control.model import drive as drive_model
+from pmsm_control.model.drive import DriveProfile
+from pmsm_control.model.inverter import InverterSettings, check_drive
 from pmsm_control.node_params import param_range
 from pmsm_control.realtime import MAX_PRIORITY
 
@@ -78,29 +87,76 @@ SECTIONS = {'': (SimSettings, InverterSettings), 'plant': PlantScales,
 LIVE = {'load_torque', 'lockstep.run_until'} | {f'plant.{f}' for f in PlantScales.__dataclass_fields__}
 
 
+#: drive.* parameters a running motor_sim takes (the magnitudes of the effects)
+DRIVE_LIVE = frozenset(
+    [f'drive.current.{f}' for f in ('noise', 'offset_a', 'offset_b', 'gain_a', 'gain_b')]
+    + [f'drive.inverter.{f}' for f in ('dead_time', 'device_drop', 'current_band', 'dc_ripple')]
+    + [f'drive.mechanics.{f}' for f in ('cogging', 'cogging_2nd', 'coulomb', 'viscous')]
+    + ['drive.position.resolver_noise'])
+DRIVE_PROFILE = 'drive.profile'
+
+
 class MotorSimConfig(NamedTuple):
     sim: SimSettings
     inverter: InverterSettings
     plant: PlantScales
     lockstep: LockstepSettings
+    drive: DriveProfile
 
 
 @lru_cache(maxsize=1)
 def parameter_specs() -> tuple[node_params.ParamSpec, ...]:
+    """motor_sim's own parameters and ``drive.profile`` (the other drive.* parameters:
+    ``drive_specs``, their defaults depend on the profile)."""
     names = [node_params.ros_name(p, f) for p, cls in
              (('', SimSettings), ('', InverterSettings), ('plant', PlantScales),
               ('lockstep', LockstepSettings)) for f in cls.__dataclass_fields__.values()]
-    return node_params.specs(SECTIONS, read_only={n for n in names if n not in LIVE})
+    own = node_params.specs(SECTIONS, read_only={n for n in names if n not in LIVE})
+    profile = next(s for s in drive_model.parameter_specs() if s.name == DRIVE_PROFILE)
+    return own + (profile._replace(read_only=True),)
 
 
-def build_config(values: dict) -> MotorSimConfig:
+def drive_specs(base: DriveProfile) -> tuple[node_params.ParamSpec, ...]:
+    """The drive.* parameters but ``drive.profile``, each with ``base``'s value as its
+    default; live: DRIVE_LIVE."""
+    values = base.values()
+    out = []
+    for s in drive_model.parameter_specs():
+        if s.name == DRIVE_PROFILE:
+            continue
+        v = values[s.name]
+        out.append(s._replace(default=float(v) if s.type == 'double' else v,
+                              read_only=s.name not in DRIVE_LIVE))
+    return tuple(out)
+
+
+def base_profile(values: dict) -> DriveProfile:
+    """The profile ``drive.profile`` names (ConfigError: unknown, or a bad file)."""
+    return drive_model.named_profile(values.get(DRIVE_PROFILE, 'ideal'), DRIVE_PROFILE)
+
+
+def build_drive(values: dict, base: DriveProfile | None = None) -> DriveProfile:
+    """The drive of the drive.* values over the profile they name; its name is the
+    profile's, ``+inline`` where a value differs from it."""
+    base = base or base_profile(values)
+    own = {k: v for k, v in values.items() if k.startswith('drive.') and k != DRIVE_PROFILE}
+    ref = base.values()
+    inline = any(ref.get(k) != v for k, v in own.items())
+    return drive_model.from_values(own, name=f'{base.name}+inline' if inline else base.name,
+                                   description=base.description, base=base)
+
+
+def build_config(values: dict, base: DriveProfile | None = None) -> MotorSimConfig:
     """Validated settings from a flat name -> value mapping; ConfigError names the key."""
-    objs = node_params.build(values, SECTIONS, parameter_specs())
+    own = {k: v for k, v in values.items() if not k.startswith('drive.')}
+    objs = node_params.build(own, SECTIONS, parameter_specs()[:-1])
     (sim, inverter), plant, lockstep = objs[''], objs['plant'], objs['lockstep']
     if sim.status_period < inverter.Ts:
         raise ConfigError('status_period', f'must be >= control_period ({inverter.Ts:g} s), '
                                            f'got {sim.status_period:g}')
-    return MotorSimConfig(sim, inverter, plant, lockstep)
+    drive = build_drive(values, base)
+    check_drive(drive, inverter)
+    return MotorSimConfig(sim, inverter, plant, lockstep, drive)
 
 
 def render_params_yaml() -> str:
