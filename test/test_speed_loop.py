@@ -76,7 +76,9 @@ def test_a_drive_not_enabled_keeps_the_law_at_the_measurement():
     loop, _, _ = make()
     loop.set_setpoint(50.0)
     for k in range(50):
-        loop.update(feedback(k, state=DriveState.FAULT, faults=Fault.OVERCURRENT), 0.0)
+        cmd = loop.update(feedback(k, state=DriveState.FAULT, faults=Fault.OVERCURRENT), 0.0)
+        # the answer enables with zero voltage: the law runs from the next sample
+        assert cmd.enable and (cmd.u_d, cmd.u_q) == (0.0, 0.0)
     # restarted every sample: no integrator wound up while no current could flow
     assert loop.count['drive_not_enabled'] == 50 and loop.status() == 'drive_not_enabled'
     assert loop.faults == Fault.OVERCURRENT

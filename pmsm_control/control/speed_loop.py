@@ -15,6 +15,10 @@ and writes the returned ``DriveCommand`` to the drive. What the loop decides:
 - restart: on the first sample, after a stale period, after a non-finite
   measurement and while the drive is not ENABLED (no current flows: the law would
   only wind up), the law restarts from the measurement (``BumplessLaw.restart``);
+  while the drive is not ENABLED the answer enables it with zero voltage: the law
+  runs from the next sample (restarted there from that sample's measurement), so
+  the power stage starts from rest, not from a voltage of a law about to restart
+  (with a real drive's noisy measurement the two differ);
 - setpoint: ``set_setpoint`` rejects NaN/inf and clamps to +/-``speed_limit``;
 - faults: a non-finite measurement is answered with zero voltage, enable off.
 
@@ -114,6 +118,8 @@ class SpeedLoop:
         if self._need_restart:
             self.law.restart(meas)
             self._need_restart = not enabled
+        if not enabled:
+            return DriveCommand(seq, stamp, 0.0, 0.0, True)
         t0 = time.perf_counter_ns()
         u = self.law.step(meas, self.setpoint)
         self.step_time.add(time.perf_counter_ns() - t0)

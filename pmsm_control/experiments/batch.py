@@ -56,8 +56,9 @@ from pmsm_control.control.base import Controller
 from pmsm_control.control.shaper import pack_shaper
 from pmsm_control.experiments.metrics import RunStatus, compute_metrics, limit_kwargs, run_status
 from pmsm_control.experiments.scenario import Scenario, true_motor
-from pmsm_control.experiments.simulate import (MEASURED_COLUMNS, TRACE_COLUMNS,
-                                               drive_vectors, generated_module, loop_module_name)
+from pmsm_control.experiments.simulate import (MEASURED_COLUMNS, TRACE_COLUMNS, drive_vectors,
+                                               first_measurement, generated_module,
+                                               loop_module_name)
 from pmsm_control.model.drive import DriveProfile
 from pmsm_control.model.params import DriveLimits, MotorParams
 from pmsm_control.model.pmsm import H_SUB, U_MAX, pack_plant
@@ -395,11 +396,6 @@ def simulate_batch(scenario: Scenario, controllers: Controller | Sequence[Contro
 
     n = scenario.steps
     m = -(-n // every)
-    for c in ctrls:
-        c.reset()
-    xc0 = _rows(controller_states, N, law.state_size, 'controller_states',
-                np.array([c.x for c in ctrls]).reshape(N, law.state_size))
-    pc = np.ascontiguousarray(np.array([c.p for c in ctrls]), dtype=np.float64)
     xp0 = _rows(plant_states, N, 4, 'plant_states', np.zeros(4))
     pp = np.ascontiguousarray(np.array([pack_plant(p, limits) for p in plant_list]))
     if np.any(pp[:, H_SUB] != pp[0, H_SUB]):
@@ -419,6 +415,15 @@ def simulate_batch(scenario: Scenario, controllers: Controller | Sequence[Contro
         raise ValueError('drive: one batch is all ideal or all real drives')
     pq = np.ascontiguousarray(np.array([v[1] for v in vectors]), dtype=np.float64)
     xq0 = np.ascontiguousarray(np.array([v[2] for v in vectors]), dtype=np.float64)
+    # as simulate(): behind a real drive each law starts from its drive's first sample
+    # (one controller may serve every run: its state is copied after each reset)
+    reset_states = []
+    for i, c in enumerate(ctrls):
+        c.reset(first_measurement(xp0[i], xq0[i], pq[i], k0) if real else None)
+        reset_states.append(c.x.copy())
+    xc0 = _rows(controller_states, N, law.state_size, 'controller_states',
+                np.array(reset_states).reshape(N, law.state_size))
+    pc = np.ascontiguousarray(np.array([c.p for c in ctrls]), dtype=np.float64)
     out = np.empty((N, m, len(columns)))
     shared = np.empty((m, 3))
     summary = np.empty((N, len(SUMMARY_COLUMNS)))

@@ -48,7 +48,7 @@ from typing import Callable
 import numpy as np
 
 from pmsm_control._jit import JIT_ENABLED, cache_dir
-from pmsm_control.control.base import Controller
+from pmsm_control.control.base import Controller, Measurement
 from pmsm_control.control.shaper import pack_shaper
 from pmsm_control.experiments.metrics import RunStatus, limit_kwargs, run_status
 from pmsm_control.experiments.scenario import Scenario, true_motor
@@ -259,6 +259,14 @@ def drive_vectors(profile: DriveProfile, plant: MotorParams, limits: DriveLimits
     return 1, pq, initial_state(xp, pq)
 
 
+def first_measurement(xp: np.ndarray, xq: np.ndarray, pq: np.ndarray, k: int) -> Measurement:
+    """What a real drive measures at its sample k (``drive_sample`` on copies of the
+    states: the loop takes the same sample again, the noise being keyed on k)."""
+    from pmsm_control.model.drive_kernels import drive_sample
+    i_d, i_q, omega, _ = drive_sample(xp.copy(), xq.copy(), pq, int(k))
+    return Measurement(float(i_d), float(i_q), float(omega))
+
+
 def simulate(scenario: Scenario, controller: Controller, motor: MotorParams,
              limits: DriveLimits, shaper_tau: float, drive: DriveProfile | None = None,
              k0: int = 0) -> RunResult:
@@ -271,20 +279,23 @@ def simulate(scenario: Scenario, controller: Controller, motor: MotorParams,
     ``drive``: the drive between law and plant (model/drive.py; default the
     scenario's ``drive:``, ideal if it has none); ``k0``: the drive's sample index of
     the first sample (its noise is keyed on it: a run that starts k0 samples into a
-    drive's life, as closed_loop's does after its pre-roll).
+    drive's life, as closed_loop's does after its pre-roll). Behind a real drive the
+    controller is reset from the drive's first measurement, as speed_controller
+    restarts its law when the drive is enabled (control/speed_loop.py); the ideal
+    drive's first measurement is the state at rest, and the reset is the plain one.
     """
     Ts = scenario.control_period
     if abs(controller.Ts - Ts) > 1e-12 * Ts:
         raise ValueError(f'controller built for Ts = {controller.Ts:g} s, scenario uses {Ts:g} s')
     plant = true_motor(motor, scenario)
     loop = loop_for(type(controller).kernel)
-    controller.reset()
     xp = np.zeros(4)
     xs = np.zeros(3)
     n = scenario.steps
     out = np.empty((n, len(TRACE_COLUMNS)))
     profile = scenario.drive if drive is None else drive
     real, pq, xq = drive_vectors(profile, plant, limits, Ts, xp)
+    controller.reset(first_measurement(xp, xq, pq, k0) if real else None)
     meas = np.empty((n if real else 0, len(MEASURED_COLUMNS)))
     f = np.asarray
     t0 = time.perf_counter()
