@@ -137,6 +137,60 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, trans
             assert abs(a - b) <= (0.002 + 1e-9 if key.endswith('_s') else 0.2), (key, a, b)
 
 
+def test_lockstep_loop_behind_the_servo_drive_reproduces_the_offline_simulator(ros_env, tmp_path):
+    """motor_sim with the servo_2500 drive (--drive): the loop runs on what the drive
+    measures, the offline run uses the same drive and seed from motor_sim's sample k0.
+
+    Stated tolerance (docs/closed_loop.md): the drive is discontinuous (the dead time's
+    sign at each current zero crossing, the ADC's and the encoder's steps), so the CAN
+    quantisation (1 mA, 1e-4 rad/s, 10 mV) that the ideal drive turns into 0.01 rad/s
+    flips one of its steps sooner or later, and from there the two runs are two
+    realisations of the same noise. PI (no sgn term) shows the alignment: the first 30
+    samples agree within 0.05 rad/s and 0.08 A (measured: 0.012 rad/s, 0.016 A; a
+    drive started one sample early or late, or with another seed, is off by 0.1-0.27
+    rad/s and 0.2-0.3 A). Over the run the load dips agree within 15 r/min (of 160;
+    measured: 7) and the steady ripple within 40 % (measured: 15-20 %); analyze computes
+    it from the MCAP log too, against the offline run's measured signals."""
+    out = tmp_path / 'run'
+    r = run_closed_loop(ros_env, '--scenario', 'load_step_600', '--mode', 'lockstep',
+                        '--controller', 'pi', '--drive', 'servo_2500',
+                        '--out', str(out), '--stall-timeout', '120')
+    assert r.returncode == 0, r.stderr[-3000:]
+    doc = json.loads((out / 'report.json').read_text())
+    assert doc['samples'] == 1600 and doc['notes'] == [], doc['notes']
+    assert doc['drive']['name'] == 'servo_2500' and doc['drive']['seed'] == 1
+    assert doc['motor_sim']['drive'] == 'servo_2500' and doc['motor_sim']['unanswered'] == 0
+    loop = np.genfromtxt(out / 'trace.csv', delimiter=',', names=True)
+    off = np.genfromtxt(out / 'offline_trace.csv', delimiter=',', names=True)
+    assert np.max(np.abs(loop['speed'][:30] - off['speed'][:30])) <= 0.05
+    for c in ('i_d', 'i_q'):
+        assert np.max(np.abs(loop[c][:30] - off[c][:30])) <= 0.08, c
+    m_loop, m_off = doc['metrics']['closed_loop'], doc['metrics']['offline']
+    assert m_off['load_up_drop_rpm'] < -100.0
+    for key in ('load_up_drop_rpm', 'load_down_rise_rpm'):
+        assert abs(m_loop[key] - m_off[key]) <= 15.0, (key, m_loop[key], m_off[key])
+
+    def close(a, b, what, tol):
+        for key in ('speed_ripple_p2p_rpm', 'speed_ripple_rms_rpm', 'iq_ripple_rms_a',
+                    'uq_chatter_v_per_s', 'current_rms_a'):
+            assert b[key] > 0 and abs(a[key] - b[key]) <= tol * b[key], (what, key, a, b)
+    close(doc['ripple']['closed_loop'], doc['ripple']['offline'], 'trace', 0.4)
+    # a real drive's ripple is there (the ideal drive settles to 0.0 r/min)
+    assert doc['ripple']['offline']['speed_ripple_p2p_rpm'] > 2.0
+    # from the log: the measured speed and currents, as the offline law measured them
+    # (a status band for a noisy log: the servo drive's PI ripple is 25 r/min p2p). The
+    # log's speed, currents and commands are the drive's samples by seq; its setpoints
+    # are placed by the recorder's log time, which lags behind a lockstep loop, so the
+    # windows can move: a wider tolerance (measured: 37 % on the p2p, the rest < 10 %).
+    r = subprocess.run([str(executable('analyze')), str(out / 'log'), '--sample-period',
+                        '0.001', '--status-band', '30', '--json', str(tmp_path / 'analyze.json')],
+                       env=ros_env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    logged = json.loads((tmp_path / 'analyze.json').read_text())['logs'][0]
+    assert logged['status'] == 'ok', logged['reason']
+    close(logged['ripple'], doc['offline_measured']['ripple'], 'log', 0.6)
+
+
 @pytest.mark.parametrize('transport,victim_name', [('inproc', 'drive_stack'),
                                                  ('remote', 'motor_sim')])
 def test_a_node_that_dies_ends_the_run_with_one_line_and_no_leftovers(ros_env, tmp_path,

@@ -3,7 +3,7 @@
     make demo        # = tools/run-local install/pmsm_control/lib/pmsm_control/closed_loop
     closed_loop [--scenarios FILE] [--scenario NAME] [--mode lockstep|realtime]
                 [--transport inproc|remote] [--cpu auto|none|N] [--realtime-priority P]
-                [--out DIR]
+                [--drive PROFILE] [--drive-seed N] [--out DIR]
 
 It starts the installed nodes with this process's environment plus
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: with ``--transport inproc`` (default)
@@ -19,6 +19,9 @@ process (SIGINT); and writes into the output directory the MCAP log (log/), the
 trace CSV (the offline simulator's columns), the offline simulator's trace for the
 same scenario, and a report (report.md, report.json) with the metrics of both.
 A node that dies or does not come up in time ends the run with one line and exit 2.
+``--drive PROFILE`` (default: the scenario's ``drive:``, ideal without one) puts that
+drive (model/drive.py) into motor_sim: the loop then runs on what it measures, and
+the offline run uses the same drive and seed from the same sample index.
 See docs/closed_loop.md.
 """
 from __future__ import annotations
@@ -56,6 +59,11 @@ def parse_args(argv):
                    help='realtime mode: SCHED_FIFO priority of the inverter clock and the CAN '
                         'reader (0: off; refused without root/CAP_SYS_NICE: a warning in the '
                         'node log) (default: %(default)s)')
+    p.add_argument('--drive', metavar='PROFILE',
+                   help="motor_sim's drive: a name of config/drives/ (ideal, servo_2500) or a "
+                        "profile file (default: the scenario's drive:, else ideal)")
+    p.add_argument('--drive-seed', type=int, metavar='N',
+                   help="seed of the drive's noise (default: the profile's)")
     p.add_argument('--out', type=Path, help='output directory (default: out/closed_loop-<time>)')
     p.add_argument('--controller', default='bntsmc_ftdo', help='control law (default: %(default)s)')
     p.add_argument('--gains', help='gains file (default: config/controllers.yaml)')

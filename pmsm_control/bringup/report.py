@@ -21,7 +21,10 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
 
     sc, out = setup.scenario, setup.out
     trace, notes = assemble_trace(drv_rows, d1_hat, sc, k0=setup.k0)
-    offline = simulate(sc, setup.controller, setup.motor, setup.limits, setup.shaper_tau).trace
+    # the same drive and seed, from motor_sim's sample k0 (its noise is keyed on it)
+    offline_run = simulate(sc, setup.controller, setup.motor, setup.limits, setup.shaper_tau,
+                           k0=setup.k0)
+    offline = offline_run.trace
 
     def metrics(tr):
         return compute_metrics(tr[:, COL['t']], tr[:, COL['speed_ref']], tr[:, COL['speed']],
@@ -31,6 +34,15 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
     def ripple(tr):
         return ripple_metrics(*(tr[:, COL[c]] for c in ('t', 'speed_ref', 'speed', 'load_torque',
                                                         'i_d', 'i_q', 'u_q')))
+    measured = None
+    if offline_run.measured is not None:
+        c = {n: offline_run.column(n) for n in ('t', 'speed_ref', 'load_torque', 'u_q',
+                                                 'speed_meas', 'i_d_meas', 'i_q_meas')}
+        measured = {'metrics': compute_metrics(c['t'], c['speed_ref'], c['speed_meas'],
+                                               c['load_torque']),
+                    'ripple': ripple_metrics(c['t'], c['speed_ref'], c['speed_meas'],
+                                             c['load_torque'], c['i_d_meas'], c['i_q_meas'],
+                                             c['u_q'])}
     status = {'closed_loop': trace_status(trace, setup.limits).as_dict(),
               'offline': trace_status(offline, setup.limits).as_dict()}
     write_csv(out / 'trace.csv', TRACE_COLUMNS, trace)
@@ -53,13 +65,15 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
         files['MCAP log'] = ', '.join(str(p) for p in bags)
     doc = {'scenario': sc.name, 'description': sc.description, 'mode': setup.mode,
            'transport': setup.transport, 'cpu': setup.cpu, 'realtime_priority': setup.priority,
-           'computation_delay': setup.delay,
+           'computation_delay': setup.delay, 'drive': setup.drive.as_dict(),
            'controller': setup.controller.name, 'control_period': setup.Ts,
            'samples': int(len(trace)), 'wall_s': wall,
            'periods_per_s': len(trace) / wall if wall > 0 else math.nan,
            'status': status, 'metrics': {'closed_loop': m_loop, 'offline': m_off,
                        'difference': metric_differences(m_loop, m_off)},
            'ripple': {'closed_loop': ripple(trace), 'offline': ripple(offline)},
+           # what the law measured offline: what a log of the real drive's loop shows
+           'offline_measured': measured,
            'comparison': compare(trace, offline), 'motor_sim': stats,
            'drive_disabled_at_end': stats.get('state') == 'DISABLED',
            'exit_codes': codes, 'notes': notes, 'files': files}

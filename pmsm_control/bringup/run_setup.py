@@ -68,6 +68,9 @@ class Setup:
         self.scen_file = Path(args.scenarios) if args.scenarios else \
             package_config('scenarios/closed_loop.yaml')
         scenario = select(load_scenarios(self.scen_file), [args.scenario])[0]
+        from pmsm_control.experiments.cli import with_drive
+        scenario = with_drive([scenario], args.drive, args.drive_seed)[0]
+        self.drive = scenario.drive
         # Command timing. Real time: a synchronous drive's (motor_sim apply_at
         # next_period): whatever the transport's latency below Ts, every command acts
         # one period after its sample, and the controller's one-step predictor
@@ -99,6 +102,19 @@ class Setup:
             raise ConfigError('--out', f'{self.out} exists and is not empty')
         self.record = not args.no_record
 
+    def drive_params(self) -> dict:
+        """motor_sim's drive.* parameters: every value of the drive (so an inline or
+        reseeded profile arrives as it is), over the profile of its name where there is
+        one, else over ideal."""
+        from pmsm_control.model.drive import named_profile
+        values = self.drive.values()
+        name = values.pop('drive.profile')
+        try:
+            named_profile(name)
+        except ConfigError:
+            name = 'ideal'
+        return {'drive.profile': name, **values}
+
     def params(self, can_url: str | None = None) -> dict[str, dict]:
         """Parameter documents of the three nodes (and the recorder); ``can_url``: the
         python-can-remote server (transport remote), else the in-process virtual bus."""
@@ -112,6 +128,7 @@ class Setup:
                      'stats_file': str((self.out / 'motor_sim_stats.json').resolve())}
         for name, factor in sc.plant.items():
             motor_sim[f'plant.{name}_scale'] = float(factor)
+        motor_sim.update(self.drive_params())
         bridge = dict(bus)
         if self.priority:
             motor_sim['realtime_priority'] = bridge['realtime_priority'] = self.priority

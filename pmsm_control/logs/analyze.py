@@ -19,7 +19,8 @@ the omega of ``/drive/state``), times are log (receive) times:
   by TS per answered sample, however long the wall clock took, so its log times are
   not its time. Sample k of ``/drive/state`` is at (seq_k - seq_0) TS, and the speed
   is that sample's omega (by seq, not by log time: a recorder behind a lockstep loop
-  does not keep log times in order across topics); every other message is put
+  does not keep log times in order across topics), i_d and i_q that sample's
+  currents, u_d and u_q the command answering it (by its seq); every other message is put
   between the two samples around its log time (so a setpoint published
   while the simulator holds before sample k acts from sample k, as offline).
 - metrics: ``pmsm_control.experiments.metrics.compute_metrics`` (the one metrics
@@ -105,7 +106,18 @@ def sample_clock(log: Log, sample_period: float):
     def state_column(index: int):
         """A /drive/state column on the sample clock itself (by seq, not log time)."""
         return clock_ns, _array_column(log, STATE_TOPIC, STATE_LABEL, index)[1][first]
+    def by_seq(topic: str, label: str, index: int):
+        """A column of a topic whose messages carry the sample's seq (/drive/command
+        answers sample seq: its voltage acts from that sample), on the sample clock."""
+        src = _array_column(log, topic, label, 0)
+        if src is None:
+            return None
+        s = src[1]
+        keep = np.r_[True, s[1:] > np.maximum.accumulate(s)[:-1]]   # first answer of each
+        return (s[keep] - seq[0]) * (sample_period * 1e9), \
+            _array_column(log, topic, label, index)[1][keep]
     remap.state_column = state_column
+    remap.by_seq = by_seq
     return remap
 
 
@@ -150,8 +162,16 @@ def trace_from_log(log: Log, sample_period: float | None = None) -> dict[str, np
         'u_d': _array_column(log, COMMAND_TOPIC, COMMAND_LABEL, C['u_d']),
         'u_q': _array_column(log, COMMAND_TOPIC, COMMAND_LABEL, C['u_q']),
     }
+    exact = {}
+    if sample_period is not None:
+        # On the sample clock the drive's own columns go by seq, as the speed does: the
+        # currents it measured at sample k, the command answering sample k. (The
+        # controller's /iq, /id are placed by log time only.)
+        exact = {'i_q': remap.state_column(S['i_q']), 'i_d': remap.state_column(S['i_d']),
+                 'u_d': remap.by_seq(COMMAND_TOPIC, COMMAND_LABEL, C['u_d']),
+                 'u_q': remap.by_seq(COMMAND_TOPIC, COMMAND_LABEL, C['u_q'])}
     for name, src in sources.items():
-        src = remap(src)
+        src = exact.get(name) or remap(src)
         cols[name] = _zoh(*src, base) if src else np.full(len(base), np.nan)
     return cols
 
