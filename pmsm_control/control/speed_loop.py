@@ -6,7 +6,8 @@ caller reads a typed ``DriveFeedback`` (drive_interface.py) from wherever it com
 (a /drive/state message, or the bridge's CAN reader directly inside drive_stack),
 and writes the returned ``DriveCommand`` to the drive. What the loop decides:
 
-- sequence: a sample whose seq is not newer than the last one is a duplicate or a
+- sequence (control/sample_gate.py, the rules every loop answering the drive
+  shares): a sample whose seq is not newer than the last one is a duplicate or a
   reordered sample and gets no answer (None); one far behind (``REORDER_WINDOW``)
   is a restarted source, taken and counted; a jump forward counts the lost samples;
 - stale state: ``check_stale(now)`` (called by a watchdog, off the sample path)
@@ -35,11 +36,9 @@ from typing import Callable
 from pmsm_control.control.base import Measurement
 from pmsm_control.control.bumpless import BumplessLaw
 from pmsm_control.control.loop_timing import TimeStats
+from pmsm_control.control.sample_gate import REORDER_WINDOW, SampleGate, finite  # noqa: F401
 from pmsm_control.control.speed_controller_params import SpeedControllerConfig
 from pmsm_control.drive_interface import DriveCommand, DriveFeedback, DriveState
-
-#: a seq this far behind the newest is a restarted source, not a reordered sample
-REORDER_WINDOW = 100
 
 COUNTERS = ('samples', 'seq_gaps', 'dropped_reordered', 'dropped_duplicate', 'seq_resets',
             'bad_layout', 'bad_measurement', 'setpoints_rejected', 'setpoints_clamped',
@@ -66,42 +65,34 @@ class SpeedLoop:
         self._on_event = on_event
         self._monotonic = monotonic
         self.count = dict.fromkeys(COUNTERS, 0)
+        self.gate = SampleGate(self.count, on_event, monotonic)
         self.step_time = TimeStats()
         self.setpoint_raw = 0.0      # last accepted setpoint [rad/s]
         self.setpoint = 0.0          # ... clamped to speed_limit: what the law tracks
-        self.last_seq: int | None = None
-        self.last_rx = 0.0           # monotonic time of the last accepted sample
-        self.stale = False
         self.drive_state: DriveState | None = None
         self.faults = 0
         self._need_restart = True    # first sample (and after any fault)
 
+    @property
+    def last_seq(self) -> int | None:
+        return self.gate.last_seq
+
+    @property
+    def stale(self) -> bool:
+        return self.gate.stale
+
     # -- read -> update -> write ---------------------------------------------------
     def update(self, fb: DriveFeedback, stamp: float) -> DriveCommand | None:
         """One drive sample -> the command answering it (None: no answer is due)."""
-        seq, last = fb.seq, self.last_seq
-        if last is not None and not self.stale:
-            if seq <= last:
-                if seq == last:
-                    self.count['dropped_duplicate'] += 1
-                    return None
-                if seq > last - REORDER_WINDOW:
-                    self.count['dropped_reordered'] += 1
-                    return None
-                self.count['seq_resets'] += 1          # the source restarted its counter
-                self._on_event('warning', f'seq jumped back from {last} to {seq}: source '
-                               'restarted, resynchronising', None)
-            elif seq > last + 1:
-                self.count['seq_gaps'] += seq - last - 1
-        self.last_seq = seq
-        self.last_rx = self._monotonic()
-        self.count['samples'] += 1
-        if self.stale:
-            self.stale = False
+        gate = self.gate
+        if not gate.admit(fb):
+            return None
+        seq = fb.seq
+        if gate.resumed:
             self._on_event('info', f'drive state back at seq {seq}: restarting the law from '
                            'the measured state', None)
         self.drive_state, self.faults = fb.state, fb.faults
-        if not (math.isfinite(fb.omega) and math.isfinite(fb.i_d) and math.isfinite(fb.i_q)):
+        if not finite(fb):
             # A broken sample must not reach the law (its integrators would keep NaN).
             self.count['bad_measurement'] += 1
             self._on_event('error', f'non-finite measurement at seq {seq}: command disabled',
@@ -135,24 +126,23 @@ class SpeedLoop:
         """The disabling command while the source is silent for more than
         state_timeout (repeated on every call, so that a bridge that reconnects also
         gets it); None while samples come, or before the first one."""
-        if self.last_seq is None:
+        gate = self.gate
+        if gate.last_seq is None:
             return None                  # nothing received yet: waiting, not a fault
-        age = self._monotonic() - self.last_rx
-        if age <= self.config.loop.state_timeout:
-            return None
-        if not self.stale:
-            self.stale = True
+        age = gate.check_stale(self.config.loop.state_timeout)
+        if age is not None:
             self._need_restart = True
-            self.count['stale_faults'] += 1
             self._on_event('error', f'no drive state for {age * 1e3:.1f} ms (> state_timeout): '
                            'zero voltage, enable=0', None)
+        if not gate.stale:
+            return None
         return self.disable_command(stamp)
 
     def disable_command(self, stamp: float) -> DriveCommand | None:
         """Zero voltage, enable off, answering the newest sample (None before any)."""
-        if self.last_seq is None:
+        if self.gate.last_seq is None:
             return None                  # never talked to a drive
-        return DriveCommand(self.last_seq, stamp, 0.0, 0.0, False)
+        return DriveCommand(self.gate.last_seq, stamp, 0.0, 0.0, False)
 
     # -- setpoint and parameters -------------------------------------------------------
     def set_setpoint(self, r: float) -> bool:
@@ -192,9 +182,9 @@ class SpeedLoop:
 
     def status(self) -> str:
         """'waiting', 'stale', 'drive_not_enabled' or 'running'."""
-        if self.last_seq is None:
+        if self.gate.last_seq is None:
             return 'waiting'
-        if self.stale:
+        if self.gate.stale:
             return 'stale'
         if self.drive_state != DriveState.ENABLED:
             return 'drive_not_enabled'
