@@ -255,68 +255,6 @@ def _logm(A: np.ndarray) -> np.ndarray:
     return (V @ np.diag(np.log(lam.astype(complex))) @ np.linalg.inv(V)).real
 
 
-def _coupled_RL(theta_i, theta_w, Ts: float) -> tuple[float, float, float]:
-    """(R, L, n_p Psi) of the continuous pair (i, omega) from the two sampled rows."""
-    Ad = np.array([theta_i[:2], theta_w[:2]])
-    Bd = np.array([theta_i[2], theta_w[2]])
-    Ac = _logm(Ad) / Ts
-    Bc = np.linalg.solve(Ad - np.eye(2), Ac @ Bd)     # B_d = A_c^-1 (A_d - I) B_c
-    if not Bc[0] > 0.0:
-        raise FitError(f'no inductive response in the voltage steps (1/L = {Bc[0]:.4g})')
-    L = 1.0 / Bc[0]
-    return -Ac[0, 0] * L, L, -Ac[0, 1] * L
-
-
-def fit_rl_coupled(i, u, omega, Ts: float, valid=None, delay: int = 0, w_extra=(),
-                   source: str = 'L: voltage steps at standstill, rotor free') -> RLFit:
-    """One axis whose current moves the rotor (the q axis at standstill): the pair
-    (i, omega) as a sampled linear system, both rows by least squares,
-
-        i[k+1]     = A11 i[k] + A12 omega[k] + B1 u[k-d] + c1
-        omega[k+1] = A21 i[k] + A22 omega[k] + B2 u[k-d] + c2 (+ w_extra[k] terms),
-
-    then back to continuous time, A_c = log(A_d)/Ts, B_c = (A_d - I)^-1 A_c B_d (the
-    zero-order-hold relation inverted): L = 1/B_c[0], R = -A_c[0,0] L. Exact for the
-    linear plant of eqs. (1)-(2) at standstill (back EMF n_p Psi omega, viscous
-    friction), where a one-state fit with the speed as a regressor is not (the speed
-    moves within a period, driven by the current itself). ``w_extra``: columns only
-    the speed row gets (e.g. sign(omega) for Coulomb friction). Standard errors by
-    first-order propagation of both rows' covariances (taken as independent).
-    """
-    i = np.asarray(i, dtype=float)
-    u = np.asarray(u, dtype=float)
-    w = np.asarray(omega, dtype=float)
-    d = int(delay)
-    k = np.arange(d, len(i) - 1)
-    if valid is not None:
-        v = np.asarray(valid, dtype=bool)
-        ok = v[k].copy()
-        for j in range(1, d + 1):
-            ok &= v[k - j]
-        k = k[ok]
-    one = np.ones(len(k))
-    X = np.column_stack([i[k], w[k], u[k - d], one])
-    ti, ci, rms = lstsq(X, i[k + 1])
-    Xw = np.column_stack([X] + [np.asarray(e, dtype=float)[k] for e in w_extra])
-    tw, cw, _ = lstsq(Xw, w[k + 1])
-    R, L, _ = _coupled_RL(ti, tw, Ts)
-    # first-order propagation: numerical Jacobian over the six coefficients used
-    p0 = np.concatenate([ti[:3], tw[:3]])
-    C = np.zeros((6, 6))
-    C[:3, :3], C[3:, 3:] = ci[:3, :3], cw[:3, :3]
-    J = np.zeros((2, 6))
-    for j in range(6):
-        h = 1e-7 * max(abs(p0[j]), 1e-12)
-        p = p0.copy()
-        p[j] += h
-        Rj, Lj, _ = _coupled_RL(p[:3], p[3:], Ts)
-        J[:, j] = ((Rj - R) / h, (Lj - L) / h)
-    S = J @ C @ J.T
-    return RLFit(Estimate(R, math.sqrt(max(S[0, 0], 0.0)), source, 'Ohm'),
-                 Estimate(L, math.sqrt(max(S[1, 1], 0.0)), source, 'H'),
-                 float(ti[0]), float(ti[2]), d, rms, tuple(map(float, np.concatenate([ti, tw]))))
-
-
 def _io_L(theta, n: int, Ts: float) -> tuple[float, float]:
     """(L, R/L + slower poles' sum) of the continuous system behind a sampled ARX(n, n)
     i[k+1] = sum a_j i[k-j] + sum b_j u[k-j] (+ c): its observable realisation

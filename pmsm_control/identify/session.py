@@ -7,17 +7,18 @@ its own: time is the drive's sample count times Ts. The tests, in order (each on
 when a requested parameter needs it, ``needed_tests``):
 
   enable  zero voltage with enable = 1 until the drive reports ENABLED
-  probe   integral-only current control on both axes, the d reference ramped to
-          0.35 i_max: a first R_s (slope of u_d over i_d on the ramp) and the bias
-          voltage for the next test
-  L_d     open-loop d voltage steps around the bias (half periods 2..34 samples),
-          i_q held at 0: L_d from the first-order ARX fit (fits.fit_rl)
-  R_s     d-axis current PI (from the probe's R and L_d) at four DC levels
-          0.2..0.8 i_max: R_s from the slope of u_d over i_d (fits.fit_resistance)
-  L_q     open-loop q voltage steps of zero mean with i_d held at 0.5 i_max: the
-          rotor rocks, so the ARX has the electrical speed as a regressor
-  accel   i_q = 0.5 i_max from standstill to half the speed limit: acceleration
-          per ampere, for the speed loop's gains
+  probe   an open-loop voltage ramp along the stator phase axis nearest the rotor's
+          d axis (it aligns the rotor there) until |i| = 0.35 i_max: a first R_s
+          (slope of |u| over |i| on the ramp) and the bias voltage
+  L_d     open-loop steps of that voltage around the bias (half periods 2..34
+          samples): L_d from the first-order ARX fit (fits.fit_rl)
+  R_s     four open-loop voltage levels for 0.2..0.8 i_max: R_s from the slope of
+          u_d over i_d (fits.fit_resistance), the intercept u_e the inverter's error
+  L_q     the bias for 0.5 i_max holding the rotor, open-loop q voltage steps of zero
+          mean: the rotor rocks; L_q from an ARX(2,2) of i_q on u_q (fits.fit_l_io)
+  accel   voltage to zero, dq current PIs (R_s, L_d, L_q; dead-time feedforward
+          from u_e); i_q = 0.5 i_max from standstill to half the speed limit: the
+          acceleration per ampere and a first flux, for the speed loop
   speeds  speed PI at 0.9, 0.6 and 0.3 of the speed limit with i_d = 0: Phi from the
           back EMF (fits.fit_flux), B and Coulomb friction from the torque
   J       torque steps +i and -i between 0.3 and 0.8 of the speed limit, twice:
@@ -150,18 +151,20 @@ def plan(o: IdentifyOptions) -> list[PlanStep]:
     steps = {
         'enable': PlanStep('enable', 'zero voltage, enable = 1, until the drive reports ENABLED',
                            0.05, True),
-        'probe': PlanStep('probe', f'i_d ramped 0 -> {I_PROBE * i:.3g} A (integral control), '
-                                   'i_q = 0', 0.5),
+        'probe': PlanStep('probe', 'open-loop voltage ramp along the phase axis nearest the '
+                                   f'rotor (aligns it) until |i| = {I_PROBE * i:.3g} A, then '
+                                   '0.2 s held', 1.0, True),
         'L_d': PlanStep('L_d', f'd voltage steps +-R i of {I_STEP_D * i:.3g} A around '
                                f'{I_PROBE * i:.3g} A, half periods {HALVES_D[0]}..'
                                f'{HALVES_D[-1]} samples', d_cycle + 0.01),
         'R_s': PlanStep('R_s', 'i_d at ' + ', '.join(f'{f * i:.3g}' for f in I_LEVELS)
-                        + ' A (0.15 s settle, 0.2 s measured each), i_q = 0',
-                        len(I_LEVELS) * 0.35 + 0.05),
-        'L_q': PlanStep('L_q', f'i_d = {I_BIAS_Q * i:.3g} A, q voltage steps +-R i of '
-                               f'{I_STEP_Q * i:.3g} A (zero mean: the rotor rocks)', 0.3, True),
-        'accel': PlanStep('accel', f'i_q = {I_ACCEL * i:.3g} A from standstill to '
-                                   f'{W_ACCEL * w:.4g} rad/s', 3.0, True),
+                        + ' A, open-loop voltage levels (settle >= 0.05 s, 0.2 s measured each)',
+                        len(I_LEVELS) * 0.35, True),
+        'L_q': PlanStep('L_q', f'i_d = {I_BIAS_Q * i:.3g} A holding the rotor, q voltage steps '
+                               f'+-R i of {I_STEP_Q * i:.3g} A (zero mean: the rotor rocks)',
+                        0.5, True),
+        'accel': PlanStep('accel', f'voltage to zero, current loops on; i_q = {I_ACCEL * i:.3g} A '
+                                   f'from standstill to {W_ACCEL * w:.4g} rad/s', 3.2, True),
         'speeds': PlanStep('speeds', 'speed held at ' + ', '.join(f'{f * w:.4g}' for f in W_POINTS)
                            + ' rad/s, i_d = 0 (0.4 s settle, 0.5 s measured each)',
                            len(W_POINTS) * 1.2, True),
@@ -263,11 +266,6 @@ class Session:
         self.tests = options.tests
 
     # -- the loop ----------------------------------------------------------------
-    @property
-    def finished(self) -> bool:
-        """Done, successfully or not."""
-        return self.done
-
     @property
     def ok(self) -> bool:
         return self.done and self.result.error is None
@@ -452,10 +450,6 @@ class Session:
             ff_d -= w_e * self.L_q * i_q
             ff_q += w_e * (self.L_d * i_d + Phi0)
         return self.pid(i_d_ref, i_d, ff_d), self.piq(i_q_ref, i_q, ff_q)
-
-    def _hold(self, i_d_ref: float, i_q_ref: float, n: int):
-        for _ in range(n):
-            yield self._currents(i_d_ref, i_q_ref)
 
     def _n(self, seconds: float) -> int:
         return max(1, int(round(seconds / self.o.Ts)))
