@@ -46,6 +46,7 @@ setup(
             'analyze = pmsm_control.logs.analyze:main',
             'closed_loop = pmsm_control.bringup.closed_loop:main',
             'drive_stack = pmsm_control.nodes.drive_stack:main',
+            'identify = pmsm_control.nodes.identify:main',
         ],
     },
 )
