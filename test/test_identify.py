@@ -246,13 +246,7 @@ def test_end_to_end_unknown_plant_identified_designed_and_as_good_as_the_true_pa
     paper's motor) -> identify -> the motor file -> design's gains -> load_step_600
     (3 N m on and off at 600 r/min, 1 ms) with BNTSMC+FTDO, beside the same scenario
     with gains designed from the true parameters: status ok, load dip within 10 %."""
-    import dataclasses
-
-    from pmsm_control.control.registry import make_controller
-    from pmsm_control.design.rules import design_gains
-    from pmsm_control.experiments.metrics import compute_metrics
-    from pmsm_control.experiments.scenario import load_scenarios
-    from pmsm_control.experiments.simulate import simulate
+    from identify_helpers import load_dip
     from pmsm_control.identify.outputs import identified_motor, motor_yaml
 
     true = M.scaled(R_s=1.3, L=0.7, Phi=1.3, J=2.0)
@@ -262,22 +256,8 @@ def test_end_to_end_unknown_plant_identified_designed_and_as_good_as_the_true_pa
     path = tmp_path / 'motor.yaml'
     path.write_text(motor_yaml(motor, limits, src, ['identified']))
     motor, limits = load_motor_file(path)              # the file, as design reads it
-    sc = next(x for x in load_scenarios(REPO / 'config' / 'scenarios' / 'closed_loop.yaml')
-              if x.name == 'load_step_600')
-
-    def run(nominal: MotorParams):
-        gains = design_gains(nominal, limits, sc.control_period, 0)
-        ctrl = make_controller('bntsmc_ftdo', gains, nominal, limits, sc.control_period)
-        plant = {k: getattr(true, k) / getattr(nominal, k) for k in ('R_s', 'L_d', 'L_q', 'Phi',
-                                                                     'J', 'B')}
-        res = simulate(dataclasses.replace(sc, plant=plant), ctrl, nominal, limits, 0.03)
-        assert res.true.J == pytest.approx(true.J) and res.true.Phi == pytest.approx(true.Phi)
-        m = compute_metrics(res.column('t'), res.column('speed_ref'), res.column('speed'),
-                            res.column('load_torque'))
-        return res.status().status, max(abs(m['load_up_drop_rpm']), abs(m['load_down_rise_rpm']))
-
-    st_true, dip_true = run(true)
-    st_id, dip_id = run(motor)
+    st_true, dip_true = load_dip(true, true, limits)
+    st_id, dip_id = load_dip(true, motor, limits)
     assert st_true == 'ok' and st_id == 'ok'
     print(f'load dip: true parameters {dip_true:.2f} r/min, identified {dip_id:.2f} r/min')
     assert abs(dip_id - dip_true) <= 0.10 * dip_true, (dip_id, dip_true)

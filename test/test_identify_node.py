@@ -6,7 +6,9 @@ would be on a real inverter. The plant is motor_sim's with its plant scales, whi
 identify does not know:
 
 - the identified file follows the true plant within 2 % and ``--then-design`` makes
-  gains from it; the drive ends disabled (motor_sim's own figures at exit);
+  gains from it, with which load_step_600 on the true plant dips within 10 % of the
+  dip with gains from the true parameters (status ok); the drive ends disabled
+  (motor_sim's own figures at exit);
 - a drive that trips mid-run: the abort's reason, exit 1; run again on the latched
   fault: ``error: drive: in FAULT ...``, exit 2; the drive stays off;
 - no drive, impossible limits, an unknown parameter: one line, exit 2.
@@ -21,6 +23,8 @@ from pathlib import Path
 import pytest
 
 from conftest import executable
+from identify_helpers import load_dip
+from pmsm_control.control.registry import load_gains_file
 from pmsm_control.model.params import MotorParams, load_motor_file
 
 REPO = Path(__file__).resolve().parents[1]
@@ -71,7 +75,13 @@ def test_identify_through_the_bridge_follows_the_true_plant_and_designs(spawn, r
     report = json.loads((out / 'report.json').read_text())
     assert report['ok'] and report['estimates']['J']['sigma'] > 0.0
     assert (out / 'report.md').exists()
-    assert (out / 'design' / 'controllers.yaml').exists()       # --then-design
+    # --then-design: design's gains file, and the scenario on the true plant with it (the
+    # whole path of the issue: motor_sim's unknown plant -> identify -> design -> run)
+    gains = load_gains_file(out / 'design' / 'controllers.yaml')
+    st_id, dip_id = load_dip(true, motor, limits, gains)
+    st_true, dip_true = load_dip(true, true, limits)
+    assert st_id == st_true == 'ok'
+    assert abs(dip_id - dip_true) <= 0.10 * dip_true, (dip_id, dip_true)
     assert stack.stop() == 0
     s = stats(tmp_path, 'idok')
     assert s['state'] == 'DISABLED' and s['trips'] == 0, s
