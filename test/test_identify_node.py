@@ -9,6 +9,7 @@ identify does not know:
   gains from it, with which load_step_600 on the true plant dips within 10 % of the
   dip with gains from the true parameters (status ok); the drive ends disabled
   (motor_sim's own figures at exit);
+- motor_sim behind the servo_2500 drive profile: within the realistic tolerance;
 - a drive that trips mid-run: the abort's reason, exit 1; run again on the latched
   fault: ``error: drive: in FAULT ...``, exit 2; the drive stays off;
 - no drive, impossible limits, an unknown parameter: one line, exit 2.
@@ -85,6 +86,28 @@ def test_identify_through_the_bridge_follows_the_true_plant_and_designs(spawn, r
     assert stack.stop() == 0
     s = stats(tmp_path, 'idok')
     assert s['state'] == 'DISABLED' and s['trips'] == 0, s
+
+
+def test_identify_through_motor_sim_behind_the_servo_drive(spawn, ros_env, tmp_path):
+    """motor_sim behind servo_2500 (encoder, M/T speed, noisy Hall sensors on a 12-bit ADC,
+    2 us dead time, cogging, Coulomb friction), over CAN: within the realistic tolerance
+    of docs/identify.md, R_s through the dead-time error."""
+    stack = spawn('drive_stack', '--nodes', 'drive_bridge,motor_sim', '--ros-args',
+                  '--params-file', str(stack_params(tmp_path, 'idreal',
+                                                    **{'drive.profile': 'servo_2500'})))
+    out = tmp_path / 'real'
+    r = identify(ros_env, '--n-p', '4', '--i-max', '6', '--speed-max', '100', '--out', str(out),
+                 '--state-timeout', '5', '--drive-timeout', '90')
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    motor, _ = load_motor_file(out / 'motor.yaml')
+    true = MotorParams()
+    for name in ('R_s', 'L_d', 'L_q', 'Phi', 'J'):
+        assert getattr(motor, name) == pytest.approx(getattr(true, name), rel=0.05), name
+    assert motor.R_s == pytest.approx(true.R_s, rel=0.03)
+    report = json.loads((out / 'report.json').read_text())
+    assert report['extras']['u_e_d']['value'] > 5.0          # the dead-time error was there
+    assert stack.stop() == 0
+    assert stats(tmp_path, 'idreal')['state'] == 'DISABLED'
 
 
 def test_a_trip_mid_run_aborts_and_a_faulted_drive_is_refused(spawn, ros_env, tmp_path):
