@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import time
 
 import can
 import pytest
@@ -234,11 +233,13 @@ def test_unopenable_bus_is_reported_and_retried():
         DriveLink(LinkConfig(interface='nosuch'), proto, lambda *a: None)
 
 
-def test_held_drive_answers_each_sample_with_a_disable_and_faults_latch(setup):
+def test_held_drive_answers_each_sample_with_a_disable_and_faults_latch(manual):
     """disable(): every command becomes a disable frame answering the same sample; the
     watchdog's own disables answer the sample answered last. A FAULT status latches
-    until clear_faults(), which refuses while current flows with the gates off."""
-    link, inv, samples = setup
+    until clear_faults(), which refuses while current flows with the gates off. On the
+    injected clock: the watchdogs fire when the test moves the time, not when the
+    machine stalls it."""
+    link, inv, samples, clock = manual
     feed(inv, 0)
     wait_for(lambda: samples, 5, what='first sample')
     link.set_forwarding(True)
@@ -250,8 +251,12 @@ def test_held_drive_answers_each_sample_with_a_disable_and_faults_latch(setup):
         feed(inv, k)
         wait_for(lambda: len(samples) == k + 1, 5, what=f'sample {k}')
         assert link.command(k, 1.0, 2.0, True) is None
-    got = commands(inv, 0.2)        # the held answers, and the watchdog's own disables
+    got = commands(inv, 0.2)        # the held answers
     assert not [c for c in got if c.enable] and {1, 2, 3} <= {c.answers for c in got}
+    clock.t += 0.06                 # > command_timeout: the watchdog's own disables
+    link.check_watchdogs()
+    got = commands(inv, 0.1)
+    assert got and all(not c.enable and c.answers == 3 for c in got), got
     assert link.counters['commands_held'] == 3 and link.health()[0] == WARN
     ok, why = link.enable()
     assert ok and link.command(3, 1.0, 2.0, True).startswith('seq 3 already answered')
@@ -281,7 +286,7 @@ def test_held_drive_answers_each_sample_with_a_disable_and_faults_latch(setup):
     feed(inv, 7)                                              # (status FAULT taken at 6: old)
     wait_for(lambda: len(samples) == 8, 5, what='sample 7')
     assert link.fault_latched is None
-    time.sleep(0.06)                                         # > command_timeout after it
+    clock.t += 0.06                                           # > command_timeout after it
     send(inv, proto.encode_status(8, FAULT, 0b1, 300.0))      # taken after the edge: new
     wait_for(lambda: link.fault_latched is not None, 5, what='the fault latched again')
     assert link.counters['faults_latched'] == 2
