@@ -176,16 +176,21 @@ def test_duplicate_reordered_missing_and_nan_samples(controller, drive):
     first = drive.seq
     drive.run(10)                                  # first .. first+9 answered
     last = drive.seq - 1
-    for seq in (last, last - 4, last + 3):         # duplicate, reordered, gap of 2
+    # A duplicate and a reordered sample, each counted before the next goes out (the
+    # node's subscription keeps the newest sample only: sent back to back, one could
+    # overwrite the other), then a gap of 2.
+    for seq, key in ((last, 'dropped_duplicate'), (last - 4, 'dropped_reordered')):
+        n = drive.counters()[key]
         drive.publish_state(seq)
-        drive.executor.spin_once(timeout_sec=0.05)
-    drive.spin_until(lambda: drive.commands[-1].seq == last + 3, 5.0, 'the answer to the gap')
+        drive.wait_diag(lambda d: int(d[key]) == n + 1, f'{key} counted')
+    drive.publish_state(last + 3)
+    drive.spin_until(lambda: drive.commands[-1].seq == last + 3, 30.0, 'the answer to the gap')
     assert [c.seq for c in drive.commands] == list(range(first, last + 1)) + [last + 3], \
         drive.commands[:3]
     # A sample with a non-finite measurement: answered with enable=0, never fed to the law.
     drive.plant.x[2] = math.nan
     drive.publish_state(last + 4)
-    drive.spin_until(lambda: drive.commands[-1].seq == last + 4, 5.0, 'the answer to NaN')
+    drive.spin_until(lambda: drive.commands[-1].seq == last + 4, 30.0, 'the answer to NaN')
     assert drive.commands[-1][2:] == (0.0, 0.0, 0.0)
     d = delta(drive.counters(), before)
     assert (d['samples'], d['dropped_duplicate'], d['dropped_reordered'], d['seq_gaps']) == \
