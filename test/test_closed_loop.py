@@ -191,6 +191,127 @@ def test_lockstep_loop_behind_the_servo_drive_reproduces_the_offline_simulator(r
     assert all(isinstance(v, float) and v > 0 for v in logged['ripple'].values()), logged
 
 
+RPM = 60.0 / (2.0 * np.pi)
+#: every plant factor motor_sim takes but Phi (flux_plus30_600 has Phi; L is L_d and L_q
+#: together): L_d != L_q makes the plant salient, so the reluctance torque acts too
+ALL_SCALES = {'R_s': 1.5, 'L_d': 0.7, 'L_q': 1.3, 'J': 1.5, 'B': 3.0}
+SCALES_YAML = f"""defaults: {{control_period: 1.0e-3, duration: 1.0}}
+scenarios:
+  - name: plant_scales_600
+    description: 600 r/min, 1 N m step at 0.5 s, the true plant scaled
+    speed_ref: [[0.0, 62.831853]]
+    load_torque: [[0.0, 0.5], [0.5, 1.5]]
+    plant: {ALL_SCALES}
+"""
+
+
+def offline(scenario_file, name, **replace):
+    """The offline simulator's trace of scenario ``name`` with fields replaced (the
+    shipped gains and motor, closed_loop's defaults)."""
+    import dataclasses
+
+    from pmsm_control.config_files import package_config
+    from pmsm_control.control.registry import load_gains_file, make_controller
+    from pmsm_control.experiments.scenario import load_scenarios, select
+    from pmsm_control.experiments.simulate import simulate
+    from pmsm_control.model.params import load_motor_file
+
+    sc = dataclasses.replace(select(load_scenarios(scenario_file), [name])[0], **replace)
+    gains = load_gains_file(package_config('controllers.yaml'))
+    motor, limits = load_motor_file(package_config('motor.yaml'))
+    ctrl = make_controller('bntsmc_ftdo', gains, motor, limits, sc.control_period)
+    trace = simulate(sc, ctrl, motor, limits, gains['shaper'].tau).trace
+    return {c: trace[:, i] for i, c in enumerate(TRACE_COLUMNS)}
+
+
+@pytest.mark.parametrize('scenario', ['reverse_600', 'flux_plus30_600', 'gain_change_600',
+                                      'plant_scales_600'])
+def test_lockstep_scenarios_match_the_offline_simulator(ros_env, tmp_path, scenario):
+    """The other scenarios of closed_loop.yaml, and every plant factor of motor_sim,
+    through the real nodes (inproc, lockstep, not recorded: the log is
+    test_lockstep_loop_reproduces_the_offline_simulator's), against the offline
+    simulator with the same scenario. Trajectory tolerances are that test's (speed RMS
+    <= 0.03 rad/s, max <= 0.1 rad/s); the speed metrics are held to 1 r/min, not 0.2:
+    they are extremes of the speed (a dip, a band), which differ by no more than the
+    trajectory's max difference (0.1 rad/s = 0.95 r/min), and these scenarios' load
+    steps are where the CAN quantisation moves the chatter most (measured, the same
+    in every lockstep run: up to 0.087 rad/s at the 2 N m step of gain_change_600,
+    load drops 0.26-0.48 r/min apart).
+
+    - reverse_600: through zero speed to -600 r/min under load.
+    - flux_plus30_600 and plant_scales_600 (a scenario file written here: R_s, L_d,
+      L_q, J, B scaled, L_d != L_q): motor_sim applies the plant factors. The loop
+      agrees with the offline run of the same factors, and is far from the offline
+      run of the nominal plant (so factors motor_sim ignored would fail).
+    - gain_change_600: closed_loop sets bntsmc.c1 and ftdo.L1 on the running
+      speed_controller at 0.7 s under 2 N m (its parameter services, as `ros2 param
+      set`); the offline run applies the same change through the same bumpless
+      hand-over (experiments/live_changes.py). The jump in u_q at the change and the
+      dip of the 3 N m step after it agree with the offline run, and the dip differs
+      from the unchanged run's by several r/min (so an ignored change would fail).
+    """
+    from pmsm_control.config_files import package_config
+
+    out = tmp_path / 'run'
+    if scenario == 'plant_scales_600':
+        scen_file = tmp_path / 'scales.yaml'
+        scen_file.write_text(SCALES_YAML)
+    else:
+        scen_file = package_config('scenarios/closed_loop.yaml')
+    r = run_closed_loop(ros_env, '--scenarios', str(scen_file), '--scenario', scenario,
+                        '--mode', 'lockstep', '--no-record', '--out', str(out),
+                        '--stall-timeout', '120')
+    assert r.returncode == 0, r.stderr[-3000:]
+    doc = json.loads((out / 'report.json').read_text())
+    n = int(round({'reverse_600': 1.4, 'gain_change_600': 1.4,
+                   'plant_scales_600': 1.0}.get(scenario, 1.6) / 1e-3))
+    assert doc['samples'] == n and doc['notes'] == [], doc['notes']
+    assert doc['status']['closed_loop']['status'] == 'ok' == doc['status']['offline']['status']
+    c = doc['comparison']
+    assert c['samples'] == n and c['speed_rms'] <= 0.03 and c['speed_max_abs'] <= 0.1, c
+    m_loop, m_off = doc['metrics']['closed_loop'], doc['metrics']['offline']
+    for key in METRIC_KEYS:
+        a, b = m_loop[key], m_off[key]
+        assert (a is None) == (b is None), key
+        if a is not None:
+            assert abs(a - b) <= (0.002 + 1e-9 if key.endswith('_s') else 1.0), (key, a, b)
+    assert doc['drive_disabled_at_end'] is True and doc['motor_sim']['unanswered'] == 0
+    assert all(code == 0 for code in doc['exit_codes'].values()), doc['exit_codes']
+    trace = np.genfromtxt(out / 'trace.csv', delimiter=',', names=True)
+    off = np.genfromtxt(out / 'offline_trace.csv', delimiter=',', names=True)
+    w, w_off = trace['speed'], off['speed']
+    if scenario == 'reverse_600':
+        k_rev = 600
+        assert w[k_rev - 1] > 60.0 and abs(w[-1] + 62.831853) < 0.5, (w[k_rev - 1], w[-1])
+        assert np.any(w[k_rev:] < 0.0) and np.all(trace['speed_ref'][k_rev:] < 0.0)
+    if scenario in ('flux_plus30_600', 'plant_scales_600'):
+        nominal = offline(scen_file, scenario, plant={})['speed']
+        far = np.max(np.abs(w - nominal))
+        assert far > 10 * c['speed_max_abs'] and far > 0.5, (far, c['speed_max_abs'])
+    if scenario == 'gain_change_600':
+        k, k_load = 700, 1000
+        assert doc['parameter_changes'] == [
+            {'sample': k, 'parameters': {'bntsmc.c1': 40.0, 'ftdo.L1': 160.0}}]
+        # The jump in u_q across the change, of the 10-sample means (the law's sgn terms
+        # chatter by about +/-0.67 V sample to sample, in the loop possibly in
+        # anti-phase with the offline run: docs/closed_loop.md), against the offline
+        # one; and no step at the change beyond the chatter before it (bumpless).
+        def jump(u):
+            return u[k:k + 10].mean() - u[k - 10:k].mean()
+        assert abs(jump(trace['u_q']) - jump(off['u_q'])) <= 0.1, \
+            (jump(trace['u_q']), jump(off['u_q']))
+        chatter = np.max(np.abs(np.diff(trace['u_q'][k - 100:k])))
+        assert abs(trace['u_q'][k] - trace['u_q'][k - 1]) <= chatter + 0.05, chatter
+        dip = (w[k_load:].min() - 62.831853) * RPM
+        dip_off = (w_off[k_load:].min() - 62.831853) * RPM
+        unchanged = offline(scen_file, scenario, parameters=())['speed']
+        dip_unchanged = (unchanged[k_load:].min() - 62.831853) * RPM
+        assert abs(dip - dip_off) <= 1.0, (dip, dip_off)
+        assert dip_off < dip_unchanged - 5.0, (dip_off, dip_unchanged)
+        # after the change and before the load step the loop follows the changed law
+        assert np.max(np.abs(w[k:k_load] - w_off[k:k_load])) <= 0.1
+
+
 @pytest.mark.parametrize('transport,victim_name', [('inproc', 'drive_stack'),
                                                  ('remote', 'motor_sim')])
 def test_a_node_that_dies_ends_the_run_with_one_line_and_no_leftovers(ros_env, tmp_path,

@@ -30,3 +30,9 @@ scenarios:
     speed_ref: [[0.0, 62.831853]]
     load_torque: [[0.0, 0.5], [0.6, 1.5]]
     plant: {Phi: 1.3}
+  - name: gain_change_600
+    description: 600 r/min, 2 N m from 0.4 s; at 0.7 s, under load, bntsmc.c1 80 -> 40 and ftdo.L1 640 -> 160 set on the running controller (one atomic set, bumpless); 3 N m at 1.0 s
+    duration: 1.4
+    speed_ref: [[0.0, 62.831853]]
+    load_torque: [[0.0, 0.5], [0.4, 2.0], [1.0, 3.0]]
+    parameters: [[0.7, {bntsmc.c1: 40.0, ftdo.L1: 160.0}]]

@@ -36,6 +36,10 @@ class Driver:
         self.node.create_subscription(Float64, '/d1_hat', self._on_d1, deep)
         # drive_bridge's own report of its lifecycle state and bus (its /diagnostics)
         self.bridge: dict[str, str] = {}
+        # speed_controller's parameter services, for a scenario's live changes (made
+        # here, before the executor spins in its thread)
+        from rclpy.parameter_client import AsyncParameterClient
+        self._params = AsyncParameterClient(self.node, 'speed_controller')
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
@@ -81,6 +85,28 @@ class Driver:
             if pending and time.monotonic() > deadline:
                 return False
         return True
+
+    def set_parameters(self, values: dict, timeout: float = 30.0, check=lambda: None) -> str:
+        """Set ``values`` on the running speed_controller atomically (its set_parameters
+        services, what `ros2 param set` uses); '' when it took them, else the reason.
+        ``check()`` runs between waits (raises if a child died)."""
+        from rclpy.parameter import Parameter
+
+        deadline = time.monotonic() + timeout
+        while not self._params.services_are_ready():
+            check()
+            if time.monotonic() > deadline:
+                return f'its parameter services did not answer within {timeout:g} s'
+            time.sleep(0.01)
+        future = self._params.set_parameters_atomically(
+            [Parameter(name, value=value) for name, value in values.items()])
+        while not future.done():
+            check()
+            if time.monotonic() > deadline:
+                return f'no reply within {timeout:g} s'
+            time.sleep(0.001)
+        result = future.result().result
+        return '' if result.successful else (result.reason or 'refused')
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:

@@ -78,8 +78,10 @@ def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
     Ts, n, k0 = setup.Ts, setup.scenario.steps, setup.k0
     lock = setup.mode == 'lockstep'
     # motor_sim sample numbers: the pre-roll, then the scenario shifted by k0
+    changes = dict(setup.changes)    # scenario sample -> parameters set before it
     plan = [Segment(0, k0, 0.0, 0.0)] + [Segment(g.k_start + k0, g.k_end + k0, g.speed_ref,
-                                                 g.load_torque) for g in segments(setup.scenario)]
+                                                 g.load_torque)
+                                         for g in segments(setup.scenario, changes)]
 
     def reached(k_end):
         _wait(lambda: drv.max_k >= k_end - 1, math.inf,
@@ -96,6 +98,15 @@ def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
                 time.sleep(delay)
         for name in changed:
             drv.publish(name, seg.speed_ref if name == 'speed_ref' else seg.load_torque)
+        change = changes.get(seg.k_start - k0) if i > 0 else None
+        if change:
+            # A live change, as `ros2 param set`: the node's reply comes after its
+            # callback has queued the new law, which the next sample takes over. In
+            # lockstep motor_sim holds before this segment: that sample is k_start.
+            reason = drv.set_parameters(change, check=b.check_alive)
+            if reason:
+                raise LoopError(f'speed_controller refused the change {change} at sample '
+                                f'{seg.k_start - k0}: {reason}')
         if lock or i <= 1:
             # Acknowledged by every subscriber before the sample that must see it.
             if not drv.wait_acked(changed, check=b.check_alive):

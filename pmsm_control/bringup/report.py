@@ -21,9 +21,13 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
 
     sc, out = setup.scenario, setup.out
     trace, notes = assemble_trace(drv_rows, d1_hat, sc, k0=setup.k0)
-    # the same drive and seed, from motor_sim's sample k0 (its noise is keyed on it)
-    offline_run = simulate(sc, setup.controller, setup.motor, setup.limits, setup.shaper_tau,
-                           k0=setup.k0)
+    if setup.changes:      # live parameter changes: the node's own law, sample by sample
+        from pmsm_control.experiments.live_changes import simulate_live
+        offline_run = simulate_live(sc, setup.law_values, setup.motor, setup.limits)
+    else:
+        # the same drive and seed, from motor_sim's sample k0 (its noise is keyed on it)
+        offline_run = simulate(sc, setup.controller, setup.motor, setup.limits,
+                               setup.shaper_tau, k0=setup.k0)
     offline = offline_run.trace
 
     def metrics(tr):
@@ -67,6 +71,8 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
            'transport': setup.transport, 'cpu': setup.cpu, 'realtime_priority': setup.priority,
            'computation_delay': setup.delay, 'drive': setup.drive.as_dict(),
            'controller': setup.controller.name, 'control_period': setup.Ts,
+           'parameter_changes': [{'sample': k, 'parameters': change}
+                                 for k, change in setup.changes],
            'samples': int(len(trace)), 'wall_s': wall,
            'periods_per_s': len(trace) / wall if wall > 0 else math.nan,
            'status': status, 'metrics': {'closed_loop': m_loop, 'offline': m_off,

@@ -92,6 +92,15 @@ class Setup:
         shaper = self.gains.get('shaper') or ShaperGains()
         self.shaper_tau = shaper.tau
         self.true_motor = true_motor(self.motor, self.scenario)
+        # speed_controller's parameters of this law, and the scenario's live changes of
+        # them (checked now: a bad name or value is exit 2 before anything starts)
+        from pmsm_control.experiments.live_changes import check_changes, law_values
+        self.law_values = law_values(self.cls.name or self.controller.name, self.controller,
+                                     self.motor, self.limits, self.shaper_tau)
+        self.changes = check_changes(self.scenario, self.law_values)
+        if self.changes and not self.scenario.drive.is_ideal:
+            raise ConfigError(f'scenarios.{self.scenario.name}.parameters',
+                              'live changes are compared offline with the ideal drive only')
         for key, value in (('--startup-timeout', args.startup_timeout),
                            ('--stall-timeout', args.stall_timeout)):
             if not (math.isfinite(value) and value > 0):
@@ -133,20 +142,11 @@ class Setup:
         if self.priority:
             motor_sim['realtime_priority'] = bridge['realtime_priority'] = self.priority
         motor_sim['apply_at'] = 'next_period' if self.delay else 'next_pwm'
-        ctrl = {'controller': self.cls.name or self.controller.name, 'control_period': self.Ts,
-                'delay_compensation': bool(self.delay),
-                'shaper.tau': float(self.shaper_tau)}
+        ctrl = dict(self.law_values)    # the law, its Ts, predictor, shaper, motor, limits
         if lock:
             # Wall-clock watchdogs mean nothing while the simulated clock holds.
             bridge.update(command_timeout=1.0, feedback_timeout=1.0)
             ctrl['state_timeout'] = 10.0
-        for f in dataclasses.fields(self.motor):
-            ctrl[f'motor.{f.name}'] = getattr(self.motor, f.name)
-        for f in dataclasses.fields(self.limits):
-            ctrl[f'limits.{f.name}'] = getattr(self.limits, f.name)
-        for section in self.cls.sections:
-            for f in dataclasses.fields(self.controller.gains[section]):
-                ctrl[f'{section}.{f.name}'] = getattr(self.controller.gains[section], f.name)
         docs = {'motor_sim': _ros_params('motor_sim', motor_sim),
                 'drive_bridge': _ros_params('drive_bridge', bridge),
                 'speed_controller': _ros_params('speed_controller', ctrl)}

@@ -71,10 +71,11 @@ class Segment:
     load_torque: float
 
 
-def segments(scenario: Scenario) -> list[Segment]:
-    """The scenario cut at every breakpoint of either signal (the lockstep hold points)."""
+def segments(scenario: Scenario, cuts=()) -> list[Segment]:
+    """The scenario cut at every breakpoint of either signal and at the samples ``cuts``
+    (a live parameter change's: closed_loop sets it there): the lockstep hold points."""
     Ts, n = scenario.control_period, scenario.steps
-    starts = {0}
+    starts = {0, *cuts}
     for sig in (scenario.speed_ref, scenario.load_torque):
         starts.update(first_sample(t, Ts) for t in sig.times[1:])
     starts = sorted(k for k in starts if k < n)

@@ -24,6 +24,15 @@ A scenario file (config/scenarios/*.yaml) holds ``defaults`` and a list of
   (model/drive.py): a profile name of config/drives/ (``servo_2500``), a profile
   file, or a mapping of inline values (``{profile: servo_2500, current: {noise:
   0.05}}``; without ``profile`` over ``ideal``). Default: ``ideal``.
+- ``parameters``: optional live changes of the controller's parameters, as
+  ``[[t, {name: value, ...}], ...]`` with speed_controller's parameter names
+  (``bntsmc.c1``, ``ftdo.L1``, ``motor.Phi``, ...; docs/speed_controller.md): set on
+  the running law at t and taken over bumplessly (control/bumpless.py) from the first
+  sample with k Ts >= t, as ``ros2 param set`` does on the node. closed_loop sets
+  them on the running speed_controller (lockstep: while motor_sim holds before that
+  sample); offline, experiments/live_changes.py runs such a scenario (``simulate``
+  refuses it). 0 < t < duration, strictly increasing; the names and values are
+  checked where the law is known (closed_loop's set-up).
 
 ``load_scenarios(path)`` parses and validates a file; any bad value raises
 ``ConfigError`` whose key is the dotted path of the value (e.g.
@@ -46,7 +55,8 @@ CONTROLLER_NAMES = ('pi', 'bc_ndo', 'ntsmc_do', 'bntsmc', 'bntsmc_ftdo')
 PLANT_FACTORS = ('R_s', 'L_d', 'L_q', 'L', 'Phi', 'J', 'B')
 
 _SCENARIO_KEYS = ('name', 'description', 'duration', 'control_period', 'computation_delay',
-                  'speed_ref', 'load_torque', 'plant', 'paper', 'expect', 'drive')
+                  'speed_ref', 'load_torque', 'plant', 'paper', 'expect', 'drive',
+                  'parameters')
 _DEFAULT_KEYS = ('duration', 'control_period', 'computation_delay', 'expect', 'drive')
 #: what a scenario may expect of its runs (``expect:``)
 EXPECTATIONS = ('ok',)
@@ -86,6 +96,8 @@ class Scenario:
     computation_delay: int = 0     # control periods between a sample and its command acting
     expect: str | None = None      # 'ok': every run must have run status ok (or None)
     drive: DriveProfile = IDEAL    # sensors, inverter and mechanics of the drive (model/drive.py)
+    #: live parameter changes of the controller: ((t, {name: value}), ...), t increasing
+    parameters: tuple[tuple[float, Mapping[str, Any]], ...] = ()
 
     @property
     def steps(self) -> int:
@@ -131,6 +143,32 @@ def _check_plant(key: str, raw: Any) -> dict[str, float]:
     if 'L' in out and ('L_d' in out or 'L_q' in out):
         raise ConfigError(f'{key}.L', 'give either L or L_d/L_q, not both')
     return out
+
+
+def _check_parameters(key: str, raw: Any, duration: float) -> tuple:
+    if raw is None:
+        return ()
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError(key, f'must be a non-empty list of [t, {{name: value}}] changes, '
+                               f'got {raw!r}')
+    out: list[tuple[float, dict]] = []
+    for i, point in enumerate(raw):
+        pkey = f'{key}[{i}]'
+        if not isinstance(point, list) or len(point) != 2 or not isinstance(point[1], dict) \
+                or not point[1]:
+            raise ConfigError(pkey, f'must be a pair [t, {{name: value, ...}}], got {point!r}')
+        t = check_number(pkey, point[0], minimum=0.0, strict=True)
+        if t >= duration:
+            raise ConfigError(pkey, f'change at t = {t:g} lies beyond the duration {duration:g} s')
+        if out and t <= out[-1][0]:
+            raise ConfigError(pkey, f'changes must be sorted by strictly increasing t '
+                                    f'({t:g} after {out[-1][0]:g})')
+        for name, value in point[1].items():
+            if not isinstance(name, str) or not isinstance(value, (bool, int, float, str)):
+                raise ConfigError(f'{pkey}.{name}', f'must be a parameter name with a number, '
+                                                    f'bool or string value, got {value!r}')
+        out.append((t, dict(point[1])))
+    return tuple(out)
 
 
 def _check_paper(key: str, raw: Any) -> dict[str, dict[str, float]]:
@@ -218,7 +256,8 @@ def parse_scenario(raw: Any, index: int, defaults: Mapping[str, float]) -> Scena
         plant=_check_plant(f'{key}.plant', raw.get('plant')),
         paper=_check_paper(f'{key}.paper', raw.get('paper')),
         description=description, computation_delay=delay,
-        expect=_check_expect(f'{key}.expect', merged.get('expect')), drive=drive)
+        expect=_check_expect(f'{key}.expect', merged.get('expect')), drive=drive,
+        parameters=_check_parameters(f'{key}.parameters', raw.get('parameters'), duration))
 
 
 def parse_scenarios(data: Mapping[str, Any]) -> list[Scenario]:

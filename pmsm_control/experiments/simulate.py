@@ -48,6 +48,7 @@ from typing import Callable
 import numpy as np
 
 from pmsm_control._jit import JIT_ENABLED, cache_dir
+from pmsm_control.config_errors import ConfigError
 from pmsm_control.control.base import Controller, Measurement
 from pmsm_control.control.shaper import pack_shaper
 from pmsm_control.experiments.metrics import RunStatus, limit_kwargs, run_status
@@ -287,6 +288,10 @@ def simulate(scenario: Scenario, controller: Controller, motor: MotorParams,
     Ts = scenario.control_period
     if abs(controller.Ts - Ts) > 1e-12 * Ts:
         raise ValueError(f'controller built for Ts = {controller.Ts:g} s, scenario uses {Ts:g} s')
+    if scenario.parameters:
+        raise ConfigError(f'scenarios.{scenario.name}.parameters', 'live parameter changes '
+                          'are simulated by experiments/live_changes.py (closed_loop), not '
+                          'by the compiled loop')
     plant = true_motor(motor, scenario)
     loop = loop_for(type(controller).kernel)
     xp = np.zeros(4)
