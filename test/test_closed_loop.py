@@ -406,3 +406,23 @@ def test_realtime_mode_runs_as_a_synchronous_drive_and_reports(ros_env, tmp_path
         assert any('tripped' in n or 'drive state at the end' in n for n in doc['notes'])
     if stats['missed']:
         assert any('missed' in n for n in doc['notes'])
+
+
+@pytest.mark.parametrize('change, text', [
+    ('{bntsmc.nope: 1.0}', 'parameters[0].bntsmc.nope: unknown speed_controller parameter'),
+    ('{control_period: 2.0e-3}', 'parameters[0].control_period: read-only'),
+    ('{bntsmc.p1: 11}', 'parameters[0].bntsmc.p1'),              # 11/5 outside (1, 2)
+])
+def test_bad_live_change_is_one_line_exit_2_before_anything_starts(ros_env, tmp_path, change,
+                                                                   text):
+    scen = tmp_path / 'bad.yaml'
+    scen.write_text('defaults: {control_period: 1.0e-3, duration: 0.5}\nscenarios:\n'
+                    '  - {name: bad, speed_ref: 10.0, load_torque: 0.0, '
+                    f'parameters: [[0.2, {change}]]}}\n')
+    out = tmp_path / 'run'
+    r = run_closed_loop(ros_env, '--scenarios', str(scen), '--scenario', 'bad', '--out', str(out),
+                        timeout=120)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert lines[0].startswith('error: scenarios.bad.') and text in lines[0], lines
+    assert not out.exists()
