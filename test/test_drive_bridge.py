@@ -233,10 +233,20 @@ def test_feedback_watchdog_reports_a_fault_and_holds_the_drive(
     controller.respond = True
     wait_for(lambda: enabled_commands(inverter), DEADLINE, what='enabled commands')
     late = controller.unanswered_seq()
-    inverter.pause()
+    k = inverter.pause()
     t0 = time.monotonic()
-    wait_for(lambda: controller.diag('feedback timeout'), DEADLINE, what='feedback fault')
-    assert controller.diag('feedback timeout').level == b'\x02'
+    # Every sample sent has reached the bridge before the fault counts: the bus server
+    # relays frames through a websocket, and a stall of it under load can time the
+    # feedback out early and then deliver the rest, which ends that timeout again.
+    wait_for(lambda: inverter.k_of(controller.states[-1].omega) == k - 1, DEADLINE,
+             what='the last sample sent as /drive/state')
+    n = len(controller.diags)
+
+    def fault():
+        fresh = [d for d in controller.diags[n:] if d.name.startswith('drive_bridge')]
+        return fresh and 'feedback timeout' in fresh[-1].message and fresh[-1]
+    wait_for(fault, DEADLINE, what='feedback fault after the last sample')
+    assert fault().level == b'\x02'
     wait_for(lambda: any(not c.enable for c in inverter.commands_since(t0)), DEADLINE,
              what='disable frame after the feedback timeout')
     # A late command for a published, unanswered sample (valid but for the missing
