@@ -374,3 +374,33 @@ def test_every_angle_below_2pi_can_be_encoded():
         got = PROTO.decode(PROTO.motion_id, data).theta
         err = min(abs(got - th), 2 * math.pi - abs(got - th))   # on the circle
         assert err <= 0.5 * lsb + 1e-12
+
+
+def test_bus_server_restart_the_inverter_keeps_running_and_reconnects(tmp_path):
+    """The bus goes away under a running inverter (the python-can-remote server
+    stopped, then started again on its port): the clock keeps integrating, the node
+    stays up, reopens the bus and sends feedback again."""
+    from can_helpers import CanServer
+    env = child_env({'ROS_LOG_DIR': str(tmp_path / 'ros_log')})
+    server = CanServer().start()
+    try:
+        with Bringup(tmp_path / 'logs', env) as b:
+            child = b.start('motor_sim', '--ros-args', '-p', 'interface:=remote',
+                            '-p', f'channel:={server.url}', '-p', 'control_period:=0.002',
+                            '-p', f'stats_file:={tmp_path / "stats.json"}')
+            ctrl = Controller(server.url)
+            first = ctrl.next_sample(60.0)[0]
+            ctrl.close()
+            server.stop()
+            time.sleep(1.0)
+            assert child.alive(), child.tail()
+            server.start()
+            ctrl = Controller(server.url)
+            ctrl.next_sample(30.0)                 # feedback again on the new server
+            ctrl.close()
+            assert child.stop() == 0, child.tail()
+    finally:
+        server.stop()
+    stats = json.loads((tmp_path / 'stats.json').read_text())
+    assert stats['bus_failures'] >= 1 and stats['bus_reopens'] >= 1, stats
+    assert stats['periods'] > 500 and stats['failure'] is None, (first, stats)  # >= 1 s at 2 ms

@@ -55,6 +55,8 @@ from pmsm_control.nodes.true_state import (LOAD_TOPIC, RUN_UNTIL_TOPIC,  # noqa:
 from pmsm_control.realtime import set_thread_priority
 
 DIAGNOSTICS_WINDOW = 1000     # periods the /diagnostics percentiles cover (1 s at 1 kHz)
+REOPEN_BACKOFF_MIN = 0.1      # s before the first attempt to reopen a failed bus (doubling)
+REOPEN_BACKOFF_MAX = 1.0      # s, the longest wait between attempts
 
 
 class MotorSim(Node):
@@ -99,7 +101,12 @@ class MotorSim(Node):
         self._gate = threading.Condition()
         self.stop = threading.Event()
         self.failure: str | None = None
-        self.bus = open_bus(sim.interface, sim.channel, sim.bitrate)   # BusOpenError
+        self._bus_args = (sim.interface, sim.channel, sim.bitrate)
+        self.bus = open_bus(*self._bus_args)   # BusOpenError: a bad bus at start ends the node
+        self._reopen_at = 0.0                  # monotonic time of the next reopen attempt
+        self._backoff = REOPEN_BACKOFF_MIN
+        self.count.update(bus_failures=0, bus_reopens=0, tx_dropped_bus_down=0)
+        self.last_bus_error: str | None = None
         if self.mode == 'lockstep':
             self.loop = LockstepLoop(self.inverter, self._send, self._receive,
                                      self._lockstep.resend_timeout, self._lockstep.max_resends,
@@ -127,8 +134,42 @@ class MotorSim(Node):
         return motor.scaled(L=L) if L != 1.0 else motor
 
     # -- CAN side (clock thread) --------------------------------------------------------
+    def _bus_failed(self, exc: Exception) -> None:
+        """The bus broke (a vanished python-can-remote server, an adapter gone): close it
+        and keep the clock running, as an inverter whose bus is cut keeps its power stage
+        and its watchdog; it is reopened with backoff (``_receive``)."""
+        self.last_bus_error = f'{type(exc).__name__}: {exc}'
+        self.count['bus_failures'] += 1
+        close_bus(self.bus)
+        self.bus = None
+        self._backoff = REOPEN_BACKOFF_MIN
+        self._reopen_at = time.monotonic() + self._backoff
+        self.get_logger().warning(f'CAN bus down ({self.last_bus_error}); reopening')
+
+    def _try_reopen(self) -> None:
+        if time.monotonic() < self._reopen_at:
+            return
+        try:
+            self.bus = open_bus(*self._bus_args)
+        except BusOpenError:
+            self._backoff = min(2.0 * self._backoff, REOPEN_BACKOFF_MAX)
+            self._reopen_at = time.monotonic() + self._backoff
+            return
+        self.count['bus_reopens'] += 1
+        self._last_status = None      # a DriveStatus at once for whoever listens now
+        self.get_logger().info('CAN bus reopened')
+
     def _receive(self, timeout: float) -> ReceivedCommand | None:
-        msg = self.bus.recv(timeout)
+        if self.bus is None:
+            self._try_reopen()
+            if self.bus is None:
+                time.sleep(timeout)   # the wait is the clock's sleep: keep it
+                return None
+        try:
+            msg = self.bus.recv(timeout)
+        except Exception as exc:  # noqa: BLE001 - each backend raises its own types
+            self._bus_failed(exc)
+            return None
         arrival = time.monotonic()
         if msg is None:
             return None
@@ -166,11 +207,19 @@ class MotorSim(Node):
         self._last_sent_k = sample.k
         for frame in self.protocol.encode_sample(k8, sample.omega, sample.theta,
                                                  sample.i_d, sample.i_q):
+            self._send_frame(frame)
+
+    def _send_frame(self, frame) -> None:
+        if self.bus is None:
+            self.count['tx_dropped_bus_down'] += 1
+            return
+        try:
             self.bus.send(to_message(frame))
+        except Exception as exc:  # noqa: BLE001 - each backend raises its own types
+            self._bus_failed(exc)
 
     def _send_status(self, k8: int, state: int, faults: int) -> None:
-        self.bus.send(to_message(self.protocol.encode_status(k8, state, faults,
-                                                             self.limits.V_dc)))
+        self._send_frame(self.protocol.encode_status(k8, state, faults, self.limits.V_dc))
         self._last_status = (state, faults)
         self._invalid_event = False
         self.count['status_frames'] += 1
@@ -228,7 +277,7 @@ class MotorSim(Node):
                     started = True
                 if not self.loop.period(self.stop.is_set):   # rows: on_period
                     break
-        except Exception as exc:  # noqa: BLE001 - a dead bus ends the node, with the reason
+        except Exception as exc:  # noqa: BLE001 - an error in the clock ends the node, with the reason
             self.failure = f'{type(exc).__name__}: {exc}'
         finally:
             self.stop.set()
@@ -312,6 +361,7 @@ class MotorSim(Node):
                    latency_p50_s=float(lat_p50), latency_p99_s=float(lat_p99),
                    latency_max_s=float(np.max(lat)), **self.count,
                    command_counter_resyncs=self._counter.resyncs, failure=self.failure,
+                   bus_open=self.bus is not None, last_bus_error=self.last_bus_error,
                    realtime_priority=self._priority, priority_error=self.priority_error)
         if isinstance(loop, RealtimeLoop):
             recent = loop.lateness[-window:] if window else loop.lateness
