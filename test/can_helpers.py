@@ -168,6 +168,19 @@ class Inverter:
                     self._acknowledged = True
                 elif self._acknowledged:
                     self.state, self.faults, self._acknowledged = DriveState.ENABLED, 0, False
+                    self._status_now()
+            elif self.state == DriveState.ENABLED and not cmd.enable:
+                self.state = DriveState.DISABLED    # gates off, reported at once
+                self._status_now()
+            elif self.state == DriveState.DISABLED and cmd.enable:
+                self.state = DriveState.ENABLED
+                self._status_now()
+
+    def _status_now(self) -> None:
+        try:
+            self.send_status(self.k)
+        except Exception:  # noqa: BLE001 - server stopped under us
+            pass
 
     def reconnect(self) -> None:
         """After a server restart: a new connection (a real node would just stay on)."""

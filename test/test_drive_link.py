@@ -18,7 +18,7 @@ from pmsm_control.drive_can.link import ERROR, OK, WARN, DriveLink, LinkConfig
 from pmsm_control.drive_can.protocol import DriveProtocol
 from pmsm_control.drive_interface import DriveState
 
-ENABLED, FAULT = DriveState.ENABLED, DriveState.FAULT
+DISABLED, ENABLED, FAULT = DriveState.DISABLED, DriveState.ENABLED, DriveState.FAULT
 
 proto = DriveProtocol()
 _channels = itertools.count()
@@ -75,12 +75,18 @@ def feed(bus, k, status=True):
         send(bus, f)
 
 
+def took_the_disable(bus, k):
+    """The drive reports the disable frames it got (DISABLED): after a watchdog hold
+    the bridge forwards enabling commands only then (docs/drive_bridge.md)."""
+    send(bus, proto.encode_status(k % 256, DISABLED, 0, 300.0))
+
+
 def commands(bus, timeout=0.5):
     out = []
     while (msg := bus.recv(timeout)) is not None:
         if msg.arbitration_id == proto.command_id:
             out.append(proto.decode(msg.arbitration_id, msg.data))
-        timeout = 0.05
+        timeout = 0.02     # below the watchdog's 50 ms between its disable frames
     return out
 
 
@@ -188,6 +194,7 @@ def test_resend_after_feedback_timeout_keeps_seq_and_answers(setup):
     wait_for(lambda: len(samples) == 2, 5, what='two samples')
     assert [s[0] for s in samples] == [254, 255]
     wait_for(lambda: link.feedback_timed_out, 5, what='feedback timeout')
+    took_the_disable(inv, 255)
     feed(inv, 255)                                   # the resend of the last sample
     wait_for(lambda: len(samples) == 3, 5, what='the resend')
     assert samples[2][0] == 255 and samples[2][1].counter == 255   # same seq again
@@ -209,6 +216,7 @@ def test_new_epoch_after_feedback_timeout_keeps_seq_congruent(setup):
     feed(inv, 3)
     wait_for(lambda: samples, 5, what='first sample')
     wait_for(lambda: link.feedback_timed_out, 5, what='feedback timeout')
+    took_the_disable(inv, 9)
     feed(inv, 9)                                     # samples 4..8 never came
     wait_for(lambda: len(samples) == 2, 5, what='sample after the timeout')
     assert samples[1][0] == 9 and link.counters['lost_samples'] == 5
@@ -226,7 +234,8 @@ def test_unopenable_bus_is_reported_and_retried():
         assert not link.bus_open
         level, text = link.health()
         assert level == ERROR and text.startswith('CAN bus down: cannot open CAN bus')
-        assert not link.send_disable() and link.counters['tx_dropped_bus_down'] == 1
+        n = link.counters['tx_dropped_bus_down']      # the watchdog's own tries count too
+        assert not link.send_disable() and link.counters['tx_dropped_bus_down'] >= n + 1
     finally:
         link.stop()
     with pytest.raises(canbus.BusOpenError, match='unknown python-can interface'):
@@ -262,6 +271,8 @@ def test_held_drive_answers_each_sample_with_a_disable_and_faults_latch(manual):
     assert ok and link.command(3, 1.0, 2.0, True).startswith('seq 3 already answered')
     feed(inv, 4)
     wait_for(lambda: len(samples) == 5, 5, what='sample 4')
+    took_the_disable(inv, 4)        # the held answers and the watchdog's disables acted
+    wait_for(lambda: not link.held, 5, what='the DISABLED status')
     assert link.command(4, 1.0, 2.0, True) is None
     assert [(c.enable, c.answers) for c in commands(inv, 0.1) if c.enable] == [(True, 4)]
     # overcurrent reported, 20 A still flowing: latched, enable refused, clear refused

@@ -141,6 +141,12 @@ class DriveLink:
         self.feedback_timed_out = False
         self.command_timed_out = False
         self.user_enabled = True             # enable() / disable()
+        # After the watchdog or a lost bus disabled the drive, enabling commands wait
+        # for a DriveStatus that is not ENABLED: the inverter has taken the disable
+        # (DISABLED), or it had faulted first (FAULT, latched below). Forwarding at
+        # once would make that disable and the next enable the 0 -> 1 edge that clears
+        # an inverter FAULT the bridge has not heard of yet (a status still in flight).
+        self.confirm_disabled = False
         self.fault_latched: Fault | None = None   # a drive FAULT, until clear_faults()
         # after clear_faults(): (-1, 0) until an enabling command went out, then its seq
         # and send time; a FAULT status before that command took effect is the old
@@ -236,7 +242,8 @@ class DriveLink:
     @property
     def held(self) -> bool:
         """Commands are answered with disable frames (disabled, or a fault latched)."""
-        return not self.user_enabled or self.fault_latched is not None
+        return not self.user_enabled or self.fault_latched is not None or \
+            self.confirm_disabled
 
     def _cannot_reach(self) -> str | None:
         if self._bus is None:
@@ -402,6 +409,7 @@ class DriveLink:
             canbus.close_bus(self._bus)
             self._bus = None
         self.counters['bus_failures'] += 1
+        self.confirm_disabled = True         # the inverter's watchdog may trip meanwhile
         self.last_error = self.bus_down_reason = reason
         self._assembler.reset()
         self._notify()
@@ -492,6 +500,8 @@ class DriveLink:
                 self._notify()
         elif status.state != DriveState.FAULT:
             self._clearing = None
+        if self.confirm_disabled and status.state != DriveState.ENABLED:
+            self.confirm_disabled = False
         if prev is None or (prev.state, prev.faults) != (status.state, status.faults):
             self._notify()
 
@@ -527,16 +537,18 @@ class DriveLink:
     # ---- watchdogs ------------------------------------------------------------------
     def _watchdog(self) -> None:
         cfg = self.config
-        period = max(min(cfg.command_timeout, cfg.feedback_timeout) / 4.0, 0.0005)
+        # at most 1 ms: a lost controller is disabled within command_timeout + 1 ms
+        period = min(max(min(cfg.command_timeout, cfg.feedback_timeout) / 4.0, 0.0005), 0.001)
         while not self._stop.wait(period):
             self.check_watchdogs()
 
     def check_watchdogs(self) -> None:
-        """One watchdog pass (the watchdog thread calls it every timeout/4)."""
+        """One watchdog pass (the watchdog thread calls it every timeout/4, at most 1 ms)."""
         cfg = self.config
         now = self._clock()
         if not self.feedback_timed_out and now - self._last_feedback > cfg.feedback_timeout:
             self.feedback_timed_out = True
+            self.confirm_disabled = True
             self.counters['feedback_timeouts'] += 1
             self._tracker.reset()        # the next sample starts a new counter epoch
             self._assembler.reset()
@@ -544,6 +556,7 @@ class DriveLink:
         if self.forwarding and not self.command_timed_out and \
                 now - self._last_command > cfg.command_timeout:
             self.command_timed_out = True
+            self.confirm_disabled = True
             self.counters['command_timeouts'] += 1
             self._notify()
         hold = not self.forwarding or self.command_timed_out or self.feedback_timed_out \
