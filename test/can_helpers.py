@@ -178,7 +178,9 @@ class Inverter:
 
     def _status_now(self) -> None:
         try:
-            self.send_status(self.k)
+            # taken at the sample sent last: a status counter must not run ahead of the
+            # periodic ones (the bridge drops a status whose counter goes back)
+            self.send_status(max(self.k - 1, 0))
         except Exception:  # noqa: BLE001 - server stopped under us
             pass
 

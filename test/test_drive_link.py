@@ -271,8 +271,13 @@ def test_held_drive_answers_each_sample_with_a_disable_and_faults_latch(manual):
     assert ok and link.command(3, 1.0, 2.0, True).startswith('seq 3 already answered')
     feed(inv, 4)
     wait_for(lambda: len(samples) == 5, 5, what='sample 4')
-    took_the_disable(inv, 4)        # the held answers and the watchdog's disables acted
-    wait_for(lambda: not link.held, 5, what='the DISABLED status')
+    # the held answers and the watchdog's disables acted; reported again until the
+    # bridge has seen it after its latest watchdog hold (a loaded machine may add one)
+    deadline = time.monotonic() + 10.0
+    while link.held and time.monotonic() < deadline:
+        took_the_disable(inv, 4)
+        time.sleep(0.02)
+    assert not link.held
     assert link.command(4, 1.0, 2.0, True) is None
     assert [(c.enable, c.answers) for c in commands(inv, 0.1) if c.enable] == [(True, 4)]
     # overcurrent reported, 20 A still flowing: latched, enable refused, clear refused

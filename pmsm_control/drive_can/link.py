@@ -141,11 +141,12 @@ class DriveLink:
         self.feedback_timed_out = False
         self.command_timed_out = False
         self.user_enabled = True             # enable() / disable()
-        # After the watchdog or a lost bus disabled the drive, enabling commands wait
-        # for a DriveStatus that is not ENABLED: the inverter has taken the disable
-        # (DISABLED), or it had faulted first (FAULT, latched below). Forwarding at
-        # once would make that disable and the next enable the 0 -> 1 edge that clears
-        # an inverter FAULT the bridge has not heard of yet (a status still in flight).
+        # After the watchdog disabled the drive (command or feedback timeout), a lost
+        # bus and the controller's own enable 0, enabling commands wait for a
+        # DriveStatus that is not ENABLED: the inverter has taken the disable (DISABLED), or it had faulted
+        # first (FAULT, latched below). Forwarding at once would make that disable and
+        # the next enable the 0 -> 1 edge that clears an inverter FAULT the bridge has
+        # not heard of yet (a status still in flight).
         self.confirm_disabled = False
         self.fault_latched: Fault | None = None   # a drive FAULT, until clear_faults()
         # after clear_faults(): (-1, 0) until an enabling command went out, then its seq
@@ -345,6 +346,8 @@ class DriveLink:
             return reason
         now = self._clock()
         self.counters['commands'] += 1
+        if not enable:
+            self.confirm_disabled = True     # the controller's own disable: the same wait
         if enable and self._clearing is not None and self._clearing[0] < 0:
             self._clearing = (k, now)
         self._last_seq_sent = k
