@@ -14,7 +14,7 @@ BUILT := install/pmsm_control/share/pmsm_control/package.xml
 PYTEST_ARGS ?= -q
 ARGS ?=
 
-.PHONY: venv build test demo bench clean
+.PHONY: venv build test demo soak bench clean
 
 venv: $(STAMP)
 
@@ -46,6 +46,10 @@ demo: build
 $(BENCH_STAMP): $(BENCH_LOCK) $(STAMP)
 	$(VENV)/bin/python -m pip install --disable-pip-version-check -q -r $(BENCH_LOCK)
 	@rm -f $(VENV)/.bench-* && touch $@
+
+# the loop under a seeded schedule of faults (docs/soak.md), e.g. ARGS="--minutes 30 --seed 7"
+soak: build
+	tools/run-local install/pmsm_control/lib/pmsm_control/soak $(ARGS)
 
 bench: build $(BENCH_STAMP)
 	tools/run-local benchmarks/run_all

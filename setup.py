@@ -47,6 +47,7 @@ setup(
             'closed_loop = pmsm_control.bringup.closed_loop:main',
             'drive_stack = pmsm_control.nodes.drive_stack:main',
             'identify = pmsm_control.nodes.identify:main',
+            'soak = pmsm_control.soak.cli:main',
         ],
     },
 )
