@@ -178,7 +178,9 @@ def frames_sent_in_all(bridge) -> int:
 
 
 def test_feedback_to_state_and_command_to_frame(spawn, server, inverter, controller):
-    bridge = start_bridge(spawn, server)
+    # a command timeout would disable the drive (the test inverter reports it): not
+    # what this test is about, and a loaded machine gives one now and then at 10 ms
+    bridge = start_bridge(spawn, server, '-p', 'command_timeout:=0.5')
     wait_bridge_up(bridge, controller, inverter)
     controller.respond = True
     # Run past two wraps of the 8-bit counter.

@@ -314,6 +314,7 @@ class DriveLink:
         self.fault_latched = None
         self._clearing = (-1, 0.0)
         self.send_disable()
+        self.confirm_disabled = False        # asked for: the next enable is the 1 of the edge
         self._notify()
         return True, (f'{_names(faults)} cleared at the bridge: the drive leaves FAULT at the '
                       "controller's next enabling command (the 0 -> 1 edge; a cause the "
@@ -503,7 +504,10 @@ class DriveLink:
                 self._notify()
         elif status.state != DriveState.FAULT:
             self._clearing = None
-        if self.confirm_disabled and status.state != DriveState.ENABLED:
+        # DISABLED: the drive took the disable. A FAULT is latched above (held by the
+        # latch) or, right after clear_faults, the old one on its way out: neither
+        # ends the wait, so that no disable-enable edge clears a fault unasked.
+        if self.confirm_disabled and status.state == DriveState.DISABLED:
             self.confirm_disabled = False
         if prev is None or (prev.state, prev.faults) != (status.state, status.faults):
             self._notify()

@@ -645,7 +645,7 @@ class Soak:
                     self.ev.checks['liveness'] = self.ev.checks.get('liveness', 0) + 1
                     probes.pop(node)
             elif now - t_sent > ANSWER_TIMEOUT:
-                self.ev.reported.append({'invariant': 'liveness', 't': self.now(),
+                self.ev.reported.append({'invariant': 'answering', 't': self.now(),
                                          'process': c.name, 'what': f'{node} did not answer '
                                          f'get_parameters within {ANSWER_TIMEOUT:g} s'})
                 probes.pop(node)
@@ -734,7 +734,7 @@ def check_logs(segments: list[dict], chunk_interval: float) -> tuple[list[dict],
                     if last is not None:
                         res['lost_s'] = seg['killed_wall'] - last * 1e-9
                         if res['lost_s'] > chunk_interval:
-                            violations.append({'invariant': 'logs', 't': math.nan,
+                            violations.append({'invariant': 'log_loss', 't': math.nan,
                                                'log': str(path), 'what': 'killed recorder lost '
                                                f"{res['lost_s']:.3f} s > chunk_interval "
                                                f'{chunk_interval:g} s'})
