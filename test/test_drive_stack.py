@@ -36,8 +36,8 @@ def stack_params(tmp_path, channel: str, **controller) -> str:
                'realtime_priority': 10,
                'stats_file': str(tmp_path / 'stats.json')}},
            'drive_bridge': {'ros__parameters': {
-               'interface': 'virtual', 'channel': channel, 'command_timeout': 1.0,
-               'feedback_timeout': 1.0, 'realtime_priority': 10}},
+               'interface': 'virtual', 'channel': channel, 'command_timeout': 30.0,
+               'feedback_timeout': 30.0, 'realtime_priority': 10}},
            'speed_controller': {'ros__parameters': {'state_timeout': 10.0, **controller}}}
     path = tmp_path / 'stack.yaml'
     path.write_text(yaml.safe_dump(doc))

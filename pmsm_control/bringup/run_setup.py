@@ -144,8 +144,10 @@ class Setup:
         motor_sim['apply_at'] = 'next_period' if self.delay else 'next_pwm'
         ctrl = dict(self.law_values)    # the law, its Ts, predictor, shaper, motor, limits
         if lock:
-            # Wall-clock watchdogs mean nothing while the simulated clock holds.
-            bridge.update(command_timeout=1.0, feedback_timeout=1.0)
+            # Wall-clock watchdogs mean nothing while the simulated clock holds (and a
+            # command timeout costs a disabled period after it, docs/drive_bridge.md):
+            # longer than any hold of a loaded machine.
+            bridge.update(command_timeout=30.0, feedback_timeout=30.0)
             ctrl['state_timeout'] = 10.0
         docs = {'motor_sim': _ros_params('motor_sim', motor_sim),
                 'drive_bridge': _ros_params('drive_bridge', bridge),

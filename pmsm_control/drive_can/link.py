@@ -141,9 +141,8 @@ class DriveLink:
         self.feedback_timed_out = False
         self.command_timed_out = False
         self.user_enabled = True             # enable() / disable()
-        # After the watchdog disabled the drive (command or feedback timeout), a lost
-        # bus and the controller's own enable 0, enabling commands wait for a
-        # DriveStatus that is not ENABLED: the inverter has taken the disable (DISABLED), or it had faulted
+        # After a command timeout, a lost bus and the controller's own enable 0,
+        # enabling commands wait for a DISABLED DriveStatus: the inverter has taken the disable (DISABLED), or it had faulted
         # first (FAULT, latched below). Forwarding at once would make that disable and
         # the next enable the 0 -> 1 edge that clears an inverter FAULT the bridge has
         # not heard of yet (a status still in flight).
@@ -555,7 +554,6 @@ class DriveLink:
         now = self._clock()
         if not self.feedback_timed_out and now - self._last_feedback > cfg.feedback_timeout:
             self.feedback_timed_out = True
-            self.confirm_disabled = True
             self.counters['feedback_timeouts'] += 1
             self._tracker.reset()        # the next sample starts a new counter epoch
             self._assembler.reset()
@@ -563,6 +561,8 @@ class DriveLink:
         if self.forwarding and not self.command_timed_out and \
                 now - self._last_command > cfg.command_timeout:
             self.command_timed_out = True
+            # the inverter may have run on without commands (its feedback late or
+            # lost too) and its own watchdog tripped: hear that before enabling
             self.confirm_disabled = True
             self.counters['command_timeouts'] += 1
             self._notify()

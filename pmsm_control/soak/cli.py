@@ -176,7 +176,7 @@ def run(s: Settings, timing, layout: str, out: Path, overrides: dict) -> int:
           f"(seed {s.seed}, {layout}), {sum(result['checks'].values())} checks, "
           f"{len(result['violations'])} violations; wall {wall:.1f} s")
     for v in result['violations'][:20]:
-        ctx = ', '.join(f'{k}={v[k]}' for k in v if k not in ('t', 'invariant'))
+        ctx = ', '.join(f'{k}={report._short(v[k])}' for k in v if k not in ('t', 'invariant'))
         print(f"  violation at {v['t']:.3f} s: {v['invariant']}: {ctx}")
     for kind, r in doc['recovery'].items():
         if r['p50_s'] is not None:

@@ -24,6 +24,10 @@ def _clean(obj):
     return obj
 
 
+def _short(x):
+    return f'{x:.4g}' if isinstance(x, float) else x
+
+
 def faults_by_kind(records: list[dict]) -> dict:
     done = [r for r in records if not r.get('skipped')]
     by = Counter(r['kind'] for r in done)
@@ -59,7 +63,7 @@ def markdown(doc: dict) -> str:
     else:
         lines += ['| t [s] | invariant | context |', '|---|---|---|']
         for v in doc['violations']:
-            ctx = ', '.join(f'{k}={v[k]}' for k in v if k not in ('t', 'invariant'))
+            ctx = ', '.join(f'{k}={_short(v[k])}' for k in v if k not in ('t', 'invariant'))
             t = '-' if v.get('t') is None or not math.isfinite(v['t']) else f"{v['t']:.3f}"
             lines.append(f"| {t} | {v['invariant']} | {ctx} |")
     lines += ['', '## Recovery (fault cleared -> speed in band)', '',
