@@ -7,6 +7,7 @@ controller on the bus, inverter faults) and the command checks, quickly.
 from __future__ import annotations
 
 import itertools
+import time
 import math
 
 import can
