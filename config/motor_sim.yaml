@@ -4,10 +4,12 @@
 # Use: ros2 run pmsm_control motor_sim --ros-args --params-file <this file>
 motor_sim:
   ros__parameters:
-    interface: remote  # python-can interface: socketcan, virtual, remote, ... (read-only)
-    channel: 'ws://127.0.0.1:54701/'  # CAN channel: vcan0, can0, ws://127.0.0.1:PORT/ (read-only)
+    interface: socketcan  # python-can interface: socketcan, virtual, remote, ... (as drive_bridge's) (read-only)
+    channel: vcan0  # CAN channel: vcan0, can0, ws://127.0.0.1:PORT/ (as drive_bridge's) (read-only)
     bitrate: 1000000  # [bit/s] (socketcan: set with ip link) (read-only)
     dbc_file: ''  # DBC file; empty: the package config/pmsm_drive.dbc (read-only)
+    node_id: 0  # the inverter's CAN node ID (one per axis on a bus): every frame ID is the DBC's + 2 x node_id (docs/can_protocol.md) (read-only)
+    node_id_check: 0.1  # [s] at start, listen this long for another inverter's feedback or status on this node ID and refuse to start if one is heard; 0: no check (read-only)
     motor_file: ''  # motor and limits YAML; empty: the package config/motor.yaml (read-only)
     mode: realtime  # realtime (fixed-rate clock) or lockstep (one period per command) (read-only)
     status_period: 0.01  # [s] DriveStatus interval (also sent on every change); >= control_period (read-only)

@@ -120,8 +120,10 @@ COMMAND_FIELDS = ('seq', 'stamp', 'u_d', 'u_q', 'enable')
 STATE_LABEL = ','.join(STATE_FIELDS)
 COMMAND_LABEL = ','.join(COMMAND_FIELDS)
 
-STATE_TOPIC = '/drive/state'
-COMMAND_TOPIC = '/drive/command'
+# Relative names: they resolve in the node's namespace (``-r __ns:=/axis0``), so that
+# several drives run side by side; /diagnostics and /clock stay absolute, by convention.
+STATE_TOPIC = 'drive/state'
+COMMAND_TOPIC = 'drive/command'
 
 S = {name: i for i, name in enumerate(STATE_FIELDS)}
 C = {name: i for i, name in enumerate(COMMAND_FIELDS)}

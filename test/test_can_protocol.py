@@ -222,3 +222,29 @@ def test_bad_dbc_files_are_named(tmp_path):
     other.write_text(text.replace(' SG_ i_q ', ' SG_ i_x '))
     with pytest.raises(P.ProtocolError, match='DriveFeedbackCurrent has signals'):
         P.DriveProtocol(other)
+
+
+def test_node_ids_shift_every_frame_and_stay_disjoint():
+    """Node n: the DBC's IDs + n x NODE_ID_STRIDE; nodes 0..max_node_id never share an ID,
+    and every node's command still wins arbitration over every node's feedback."""
+    assert proto.node_id == 0 and proto.max_node_id == 7
+    protos = [P.DriveProtocol(node_id=n) for n in range(proto.max_node_id + 1)]
+    ids = [(p.command_id, p.motion_id, p.current_id, p.status_id) for p in protos]
+    assert ids[3] == (0x116, 0x126, 0x127, 0x136)
+    flat = [i for four in ids for i in four]
+    assert len(set(flat)) == len(flat)
+    assert max(p.command_id for p in protos) < min(p.motion_id for p in protos)
+    p3 = protos[3]
+    fid, data = p3.encode_current(9, 1.5, -2.0)
+    assert fid == 0x127 and p3.length(fid) == 5 and p3.cycle_time(fid) == pytest.approx(1e-3)
+    assert p3.decode(fid, data) == P.Current(9, 1.5, -2.0)
+    # another node's frame: not this node's (UnknownFrameError), but known as node 3's
+    with pytest.raises(P.UnknownFrameError):
+        proto.decode(fid, data)
+    assert proto.other_node(fid) == 3 and p3.other_node(fid) is None
+    assert proto.other_node(0x7FF) is None
+    # node 8 would put its commands onto node 0's motion ID (0x110 + 16 = 0x120)
+    assert P.max_node_id([0x110, 0x120, 0x121, 0x130]) == 7
+    for bad in (8, -1, 1.0, True):
+        with pytest.raises(P.ProtocolError, match=r'node_id: must be an int in 0\.\.7'):
+            P.DriveProtocol(node_id=bad)

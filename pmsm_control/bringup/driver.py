@@ -10,30 +10,36 @@ import numpy as np
 class Driver:
     """closed_loop's own ROS node: setpoints out, motor_sim's true state in."""
 
-    def __init__(self):
+    def __init__(self, namespace: str = ''):
+        """``namespace``: the axis it drives (``/axis0``); its topics are relative."""
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Float64, Float64MultiArray
 
-        from pmsm_control.nodes.true_state import LOAD_TOPIC, RUN_UNTIL_TOPIC, TRUE_STATE_TOPIC
+        from pmsm_control.nodes.true_state import LOAD_TOPIC
         from pmsm_control.nodes.ros_msgs import SETPOINT_QOS
 
-        self.node = rclpy.create_node('closed_loop')
+        self.node = rclpy.create_node('closed_loop', namespace=namespace or None)
+        self.namespace = self.node.get_namespace()
+        # motor_sim's private topics (~/...) as seen from this node, a sibling of it
+        true_state, run_until = 'motor_sim/true_state', 'motor_sim/run_until'
+        ns = self.namespace.strip('/')
+        self._bridge_diag = f'{ns}/drive_bridge:' if ns else 'drive_bridge:'
         deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100000,
                           reliability=ReliabilityPolicy.RELIABLE)
         self.pub = {name: self.node.create_publisher(Float64, topic, SETPOINT_QOS)
-                    for name, topic in (('speed_ref', '/speed_ref'), ('load', LOAD_TOPIC),
-                                        ('run_until', RUN_UNTIL_TOPIC))}
+                    for name, topic in (('speed_ref', 'speed_ref'), ('load', LOAD_TOPIC),
+                                        ('run_until', run_until))}
         self._Float64 = Float64
         self.rows: list[np.ndarray] = []
         self.d1_hat: list[float] = []
         self.max_k = -1
         self.last_progress = time.monotonic()
         self._lock = threading.Lock()
-        self.node.create_subscription(Float64MultiArray, TRUE_STATE_TOPIC, self._on_rows, deep)
-        self.node.create_subscription(Float64, '/d1_hat', self._on_d1, deep)
+        self.node.create_subscription(Float64MultiArray, true_state, self._on_rows, deep)
+        self.node.create_subscription(Float64, 'd1_hat', self._on_d1, deep)
         # drive_bridge's own report of its lifecycle state and bus (its /diagnostics)
         self.bridge: dict[str, str] = {}
         # speed_controller's parameter services, for a scenario's live changes (made
@@ -110,7 +116,7 @@ class Driver:
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
-            if st.name.startswith('drive_bridge'):
+            if st.name.startswith(self._bridge_diag):      # this axis's bridge
                 self.bridge = {kv.key: kv.value for kv in st.values}
 
     def bridge_active(self) -> bool:

@@ -24,17 +24,17 @@ def _unmet(drv: Driver, record: bool, intra: bool = False) -> list[str]:
     loop = 0 if intra else 1
     subs = {name: pub.get_subscription_count() for name, pub in drv.pub.items()}
     need = [
-        ('speed_controller subscribed to /speed_ref', subs['speed_ref'] >= 1 + rec),
-        ('motor_sim subscribed to /load_torque', subs['load'] >= 1 + rec),
-        ('motor_sim subscribed to /motor_sim/run_until', subs['run_until'] >= 1),
-        ('motor_sim publishing /motor_sim/true_state',
-         n.count_publishers('/motor_sim/true_state') >= 1),
-        ('drive_bridge publishing /drive/state', n.count_publishers('/drive/state') >= 1),
-        ('speed_controller subscribed to /drive/state',
-         n.count_subscribers('/drive/state') >= loop + rec),
-        ('speed_controller publishing /drive/command', n.count_publishers('/drive/command') >= 1),
-        ('drive_bridge subscribed to /drive/command',
-         n.count_subscribers('/drive/command') >= loop + rec),
+        ('speed_controller subscribed to speed_ref', subs['speed_ref'] >= 1 + rec),
+        ('motor_sim subscribed to load_torque', subs['load'] >= 1 + rec),
+        ('motor_sim subscribed to motor_sim/run_until', subs['run_until'] >= 1),
+        ('motor_sim publishing motor_sim/true_state',
+         n.count_publishers('motor_sim/true_state') >= 1),
+        ('drive_bridge publishing drive/state', n.count_publishers('drive/state') >= 1),
+        ('speed_controller subscribed to drive/state',
+         n.count_subscribers('drive/state') >= loop + rec),
+        ('speed_controller publishing drive/command', n.count_publishers('drive/command') >= 1),
+        ('drive_bridge subscribed to drive/command',
+         n.count_subscribers('drive/command') >= loop + rec),
     ]
     if record:
         for topic in RECORDED:

@@ -18,8 +18,9 @@ NODES = ('motor_sim', 'drive_bridge', 'speed_controller')
 TRANSPORTS = ('inproc', 'remote')
 VIRTUAL_CHANNEL = 'closed_loop'      # python-can virtual bus inside the drive_stack process
 REALTIME_SWITCH_INTERVAL = 0.0005    # s, drive_stack's GIL switch interval in real time
-RECORDED = ['/speed_ref', '/load_torque', '/drive/state', '/drive/command', '/speed', '/iq',
-            '/id', '/d1_hat', '/diagnostics', '/motor_sim/true_state']
+# relative: the recorder resolves them in its namespace (the axis's)
+RECORDED = ['speed_ref', 'load_torque', 'drive/state', 'drive/command', 'speed', 'iq',
+            'id', 'd1_hat', '/diagnostics', 'motor_sim/true_state']
 DEFAULT_SCENARIO = 'load_step_600'
 
 

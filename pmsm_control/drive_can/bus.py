@@ -91,6 +91,28 @@ def open_bus(interface: str, channel: str, bitrate: int = 1_000_000,
                            f'channel={channel!r}: {reason}') from exc
 
 
+def frames_heard(interface: str, channel: str, bitrate: int, ids, seconds: float) -> set[int]:
+    """Which of the 11-bit ``ids`` appear on the bus within ``seconds`` (sending
+    nothing): the check that no other node already uses an axis's node ID. Opens its
+    own bus; BusOpenError if it cannot."""
+    import time
+    wanted, heard = set(ids), set()
+    bus = open_bus(interface, channel, bitrate)
+    try:
+        deadline = time.monotonic() + seconds
+        while heard != wanted:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            msg = bus.recv(min(left, 0.05))
+            if msg is not None and not msg.is_error_frame and not msg.is_extended_id and \
+                    msg.arbitration_id in wanted:
+                heard.add(msg.arbitration_id)
+    finally:
+        close_bus(bus)
+    return heard
+
+
 def close_bus(bus: can.BusABC | None) -> None:
     """Shut a bus down, also one whose far end is gone (never raises)."""
     if bus is None:

@@ -92,7 +92,8 @@ class LinkConfig:
 
 
 COUNTER_NAMES = (
-    'rx_frames', 'tx_frames', 'samples', 'lost_samples', 'unknown_id', 'bad_length',
+    'rx_frames', 'tx_frames', 'samples', 'lost_samples', 'unknown_id', 'other_node_frames',
+    'bad_length',
     'duplicate_counter', 'stale_counter', 'resent_samples', 'unpaired_frames',
     'counter_resyncs',
     'samples_before_status', 'foreign_commands', 'error_frames', 'bus_failures',
@@ -459,7 +460,11 @@ class DriveLink:
                                       is_extended_id=msg.is_extended_id,
                                       is_remote_frame=msg.is_remote_frame)
         except UnknownFrameError:
-            c['unknown_id'] += 1
+            if self.proto.other_node(msg.arbitration_id) is not None and \
+                    not msg.is_extended_id:
+                c['other_node_frames'] += 1      # another axis on this bus
+            else:
+                c['unknown_id'] += 1
             return
         except FrameLengthError:
             c['bad_length'] += 1

@@ -16,6 +16,14 @@ Frames (11-bit IDs, lower ID wins arbitration):
     0x121 DriveFeedbackCurrent  counter, i_d, i_q                     (Inverter -> Controller)
     0x130 DriveStatus           counter, state, fault_*, u_dc         (Inverter -> Controller)
 
+These are the IDs of node 0. Several drives share one bus by their **node ID** n
+(drive_bridge's and motor_sim's ``node_id`` parameter, one per axis): every frame of
+node n has the DBC's ID plus the axis offset ``n * NODE_ID_STRIDE``, as CANopen adds
+the node ID to a function code. With the DBC's IDs and a stride of 2 the nodes 0..7
+(``max_node_id``) get disjoint IDs: 0x110..0x11E commands, 0x120..0x12E motion
+(even), 0x121..0x12F current (odd), 0x130..0x13E status; every command still wins
+arbitration over every feedback frame. The layouts stay the DBC's; only the ID moves.
+
 The measurement of one sample t_k (DESIGN.md, "Timing of one sample") is the pair
 Motion(k) + Current(k) with the same 8-bit counter k mod 256; the command computed
 from it carries ``answers = k mod 256``.
@@ -98,6 +106,20 @@ Frame = Union[Command, Motion, Current, Status]
 
 _STATES = {int(s): s for s in DriveState}
 
+#: ID offset between two consecutive node IDs (module docstring)
+NODE_ID_STRIDE = 2
+_MAX_STANDARD_ID = 0x7FF
+
+
+def max_node_id(base_ids, stride: int = NODE_ID_STRIDE) -> int:
+    """The largest n such that nodes 0..n have pairwise disjoint 11-bit IDs."""
+    n = 0
+    while True:
+        ids = [b + k * stride for b in base_ids for k in range(n + 2)]
+        if max(ids) > _MAX_STANDARD_ID or len(set(ids)) != len(ids):
+            return n
+        n += 1
+
 # Frames whose decoded signals (in _EXPECTED order) are the NamedTuple's fields as
 # they are: the compiled decoder builds these directly.
 _RESULT = {'DriveFeedbackMotion': Motion, 'DriveFeedbackCurrent': Current}
@@ -115,10 +137,11 @@ class DriveProtocol:
     codec of drive_can/codec.py). ``clamp=True`` saturates a value
     outside the signal's range to the range end (what an ADC or a PWM stage does at
     full scale); ``clamp=False`` raises SignalRangeError. Non-finite values always
-    raise. theta is wrapped into [0, 2 pi) before encoding.
+    raise. theta is wrapped into [0, 2 pi) before encoding. ``node_id``: the axis
+    (module docstring); every ID is the DBC's plus ``node_id * NODE_ID_STRIDE``.
     """
 
-    def __init__(self, dbc_path: str | Path | None = None):
+    def __init__(self, dbc_path: str | Path | None = None, node_id: int = 0):
         path = Path(dbc_path) if dbc_path else default_dbc_path()
         try:
             self.db = cantools.database.load_file(str(path), database_format='dbc',
@@ -140,11 +163,24 @@ class DriveProtocol:
             if msg.is_extended_frame:
                 raise ProtocolError(f'{path}: {name} must use an 11-bit ID')
             self._msg[name] = msg
-        self.command_id = self._msg['DriveCommand'].frame_id
-        self.motion_id = self._msg['DriveFeedbackMotion'].frame_id
-        self.current_id = self._msg['DriveFeedbackCurrent'].frame_id
-        self.status_id = self._msg['DriveStatus'].frame_id
-        self._by_id = {m.frame_id: m for m in self._msg.values()}
+        bases = [m.frame_id for m in self._msg.values()]
+        self.max_node_id = max_node_id(bases)
+        if isinstance(node_id, bool) or not isinstance(node_id, int) or \
+                not 0 <= node_id <= self.max_node_id:
+            raise ProtocolError(f'node_id: must be an int in 0..{self.max_node_id} (the IDs of '
+                                f'{path} plus node_id x {NODE_ID_STRIDE} must stay disjoint), '
+                                f'got {node_id!r}')
+        self.node_id = node_id
+        offset = node_id * NODE_ID_STRIDE
+        self._id = {name: m.frame_id + offset for name, m in self._msg.items()}
+        self.command_id = self._id['DriveCommand']
+        self.motion_id = self._id['DriveFeedbackMotion']
+        self.current_id = self._id['DriveFeedbackCurrent']
+        self.status_id = self._id['DriveStatus']
+        self._by_id = {self._id[name]: m for name, m in self._msg.items()}
+        # the IDs of the other nodes' frames: another axis's traffic, not an unknown ID
+        self._other_nodes = {b + k * NODE_ID_STRIDE: k for b in bases
+                             for k in range(self.max_node_id + 1) if k != node_id}
         self._range = {(m.name, s.name): (s.minimum, s.maximum)
                        for m in self._msg.values() for s in m.signals}
         theta = self._msg['DriveFeedbackMotion'].get_signal_by_name('theta')
@@ -194,6 +230,14 @@ class DriveProtocol:
     def signal_range(self, message: str, signal: str) -> tuple[float, float]:
         """(minimum, maximum) a signal can carry, in its SI unit."""
         return self._range[(message, signal)]
+
+    def frame_id(self, name: str) -> int:
+        """Arbitration ID of frame ``name`` for this node (the DBC's ID plus the offset)."""
+        return self._id[name]
+
+    def other_node(self, arbitration_id: int) -> int | None:
+        """The node ID of another node's frame of this protocol, else None."""
+        return self._other_nodes.get(arbitration_id)
 
     def length(self, frame_id: int) -> int:
         """DLC of a frame of the protocol."""

@@ -55,6 +55,8 @@ from pmsm_control.drive_interface import C, COMMAND_LABEL, COMMAND_TOPIC, S, STA
 from pmsm_control.logs.series import Log, read_log
 from pmsm_control.units import RPM_PER_RAD_S
 
+# The nodes' names are relative; a log of nodes in the root namespace has them so:
+STATE_TOPIC, COMMAND_TOPIC = '/' + STATE_TOPIC, '/' + COMMAND_TOPIC
 NEEDED = ('/speed', '/speed_ref', '/load_torque', '/iq', '/id', '/d1_hat', STATE_TOPIC,
           COMMAND_TOPIC)
 

@@ -52,6 +52,7 @@ from std_srvs.srv import Trigger
 
 from pmsm_control import node_params
 from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError
+from pmsm_control.drive_can.bus import BusOpenError, frames_heard
 from pmsm_control.drive_can.link import DriveLink, LinkConfig
 from pmsm_control.node_params import param_range
 from pmsm_control.drive_can.protocol import DriveProtocol, ProtocolError, Sample, Status
@@ -59,12 +60,13 @@ from pmsm_control.drive_interface import (COMMAND_TOPIC, STATE_TOPIC, DriveComma
                                           DriveFeedback, DriveState, fault_names)
 from pmsm_control.nodes.ros_params import declare
 from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_PUBLISHER_QOS, LOOP_QOS,
-                                         LayoutError, command_from_msg, drain, node_time,
-                                         state_msg, state_serializer, state_values)
+                                         LayoutError, command_from_msg, diag_name, drain,
+                                         node_time, state_msg, state_serializer, state_values)
 
 NODE_NAME = 'drive_bridge'
 #: take effect at configure (the bus is opened with them)
-_BUS_PARAMS = ('interface', 'channel', 'bitrate', 'dbc_file', 'realtime_priority')
+_BUS_PARAMS = ('interface', 'channel', 'bitrate', 'dbc_file', 'node_id', 'node_id_check',
+               'realtime_priority')
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,8 @@ class BridgeSettings:
 
     autostart: bool = True  # configure and activate at start-up
     dbc_file: str = ''  # protocol DBC; empty: the installed config/pmsm_drive.dbc
+    node_id: int = field(default=0, metadata=param_range(0, 7, 1))  # the drive's CAN node ID (one per axis on a bus): every frame ID is the DBC's + 2 x node_id (docs/can_protocol.md)
+    node_id_check: float = field(default=0.1, metadata=param_range(0.0, 10.0))  # [s] configure listens this long for another controller's DriveCommand on this node ID and refuses to start if it hears one; 0: no check
     diagnostics_period: float = field(default=1.0, metadata=param_range(0.05, 60.0))  # [s] between /diagnostics reports (and on every change)
 
 
@@ -163,13 +167,19 @@ class DriveBridge(LifecycleNode):
     def on_configure(self, state: State) -> TransitionCallbackReturn:
         try:
             cfg = link_config(self.values())
-            self.proto = DriveProtocol(self.get_parameter('dbc_file').value or None)
+            self.proto = DriveProtocol(self.get_parameter('dbc_file').value or None,
+                                       self.get_parameter('node_id').value)
         except (ConfigError, ProtocolError) as exc:
             self.get_logger().error(f'configure failed: {exc}')
             self.config_error = str(exc)
             return TransitionCallbackReturn.FAILURE
         self._state_pub = self.create_lifecycle_publisher(Float64MultiArray, STATE_TOPIC,
                                                           LOOP_PUBLISHER_QOS)
+        clash = self._node_id_clash(cfg)        # before this bridge sends anything
+        if clash is not None:
+            self.get_logger().error(f'configure failed: {clash}')
+            self.config_error = clash
+            return TransitionCallbackReturn.FAILURE
         self.link = DriveLink(cfg, self.proto, self._on_sample, self._publish_diagnostics)
         self.link.start()
         if self.link.priority_error:
@@ -182,6 +192,27 @@ class DriveBridge(LifecycleNode):
         period = self.get_parameter('diagnostics_period').value
         self._diag_timer = self.create_timer(period, self._publish_diagnostics)
         return TransitionCallbackReturn.SUCCESS
+
+    def _node_id_clash(self, cfg) -> str | None:
+        """Two controllers on one node ID would both drive one inverter: listen
+        ``node_id_check`` s, sending nothing (a disable frame from this bridge would stop
+        the other axis's drive), for DriveCommand frames on this node's ID; the reason
+        if another controller is there. A bus that cannot be opened now is the link's
+        to retry (not checked)."""
+        wait = self.get_parameter('node_id_check').value
+        if wait <= 0:
+            return None
+        try:
+            heard = frames_heard(cfg.interface, cfg.channel, cfg.bitrate,
+                                 [self.proto.command_id], wait)
+        except BusOpenError:
+            return None
+        if not heard:
+            return None
+        n = self.proto.node_id
+        return (f'node_id {n}: another controller already sends DriveCommand '
+                f'(0x{self.proto.command_id:03X}) on {cfg.interface} {cfg.channel}; two axes '
+                f'on one bus need distinct node IDs (parameter node_id, 0..{self.proto.max_node_id})')
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         self._active = True
@@ -313,7 +344,8 @@ class DriveBridge(LifecycleNode):
         with self._diag_lock:
             msg = DiagnosticArray()
             msg.header.stamp = self.get_clock().now().to_msg()
-            status = DiagnosticStatus(name=f'{NODE_NAME}: CAN drive link',
+            # named by the node's full name: several axes report on the one /diagnostics
+            status = DiagnosticStatus(name=f'{diag_name(self)}: CAN drive link',
                                       hardware_id=self.get_parameter('channel').value)
             values = {'lifecycle': 'active' if self._active else
                       ('inactive' if link else 'unconfigured'),

@@ -28,8 +28,10 @@ import time
 
 from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError, check_number
 
-DEFAULT_TOPICS = ['/speed', '/d1_hat', '/iq', '/speed_ref', '/id', '/drive/state',
-                  '/drive/command', '/diagnostics', '/load_torque']
+# Relative names resolve in the recorder's namespace (in /axis0: /axis0/speed, ...);
+# /diagnostics is absolute by convention.
+DEFAULT_TOPICS = ['speed', 'd1_hat', 'iq', 'speed_ref', 'id', 'drive/state',
+                  'drive/command', '/diagnostics', 'load_torque']
 DRAIN_S = 0.5   # s, longest time spent taking already-delivered messages at shutdown
 
 
@@ -75,8 +77,15 @@ def _make_node():
             if not isinstance(topics, (list, tuple)) or \
                     not all(isinstance(t, str) for t in topics):
                 raise ConfigError('topics', f'must be a list of topic names, got {topics!r}')
-            self.topics = [t if t.startswith('/') else '/' + t for t in map(str.strip, topics)
-                           if t]
+            self.topics = []
+            for t in (t for t in map(str.strip, topics) if t):
+                try:        # relative and private names resolve in this node's namespace
+                    name = self.resolve_topic_name(t)
+                except Exception as exc:  # noqa: BLE001 - rclpy's invalid-name exceptions
+                    raise ConfigError('topics', f'{t!r} is not a valid topic name '
+                                      f'({str(exc).splitlines()[0]})') from None
+                if name not in self.topics:
+                    self.topics.append(name)
             for key in ('output', 'compression'):
                 if not isinstance(p[key], str):
                     raise ConfigError(key, f'must be a string, got {p[key]!r}')

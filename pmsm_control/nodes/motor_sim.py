@@ -38,7 +38,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError
 from pmsm_control.config_files import package_config
-from pmsm_control.drive_can.bus import BusOpenError, close_bus, open_bus, to_message
+from pmsm_control.drive_can.bus import (BusOpenError, close_bus, frames_heard, open_bus,
+                                        to_message)
 from pmsm_control.drive_can.counters import CounterError, CounterTracker
 from pmsm_control.drive_can.protocol import DriveProtocol, ProtocolError
 from pmsm_control.drive_interface import COUNTER_MODULO, DriveState, Fault, fault_names
@@ -47,7 +48,8 @@ from pmsm_control.model.params import load_motor_file
 from pmsm_control.model.sim_loop import LockstepLoop, RealtimeLoop, ReceivedCommand
 from pmsm_control.nodes.motor_sim_params import (PlantScales, base_profile, build_config,
                                                  drive_specs, parameter_specs)
-from pmsm_control.nodes.ros_msgs import DIAGNOSTICS_QOS, OBSERVED_QOS, SETPOINT_QOS, drain
+from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, OBSERVED_QOS, SETPOINT_QOS, diag_name,
+                                         drain)
 from pmsm_control.nodes.ros_params import declare
 from pmsm_control.nodes.true_state import (LOAD_TOPIC, RUN_UNTIL_TOPIC,  # noqa: F401
                                            TRUE_STATE_FIELDS, TRUE_STATE_TOPIC, pack_rows,
@@ -81,7 +83,7 @@ class MotorSim(Node):
         self.nominal, self.limits = load_motor_file(sim.motor_file or package_config('motor.yaml'))
         self._scales = cfg.plant
         try:
-            self.protocol = DriveProtocol(sim.dbc_file or None)
+            self.protocol = DriveProtocol(sim.dbc_file or None, sim.node_id)
         except ProtocolError as exc:
             raise ConfigError('dbc_file', str(exc)) from None
         self.inverter = Inverter(self._true_motor(self._scales), self.limits, settings,
@@ -101,6 +103,7 @@ class MotorSim(Node):
         self._gate = threading.Condition()
         self.stop = threading.Event()
         self.failure: str | None = None
+        self._check_node_id(sim)                                     # before sending anything
         self._bus_args = (sim.interface, sim.channel, sim.bitrate)
         self.bus = open_bus(*self._bus_args)   # BusOpenError: a bad bus at start ends the node
         self._reopen_at = 0.0                  # monotonic time of the next reopen attempt
@@ -126,6 +129,20 @@ class MotorSim(Node):
         self.get_logger().info(
             f'{self.mode} inverter, Ts {self.Ts:g} s, drive {cfg.drive.name} '
             f'(seed {cfg.drive.seed}), on {sim.interface} {sim.channel}')
+
+    def _check_node_id(self, sim) -> None:
+        """ConfigError if another inverter already sends on this node's IDs: two axes
+        with one node ID on one bus (their bridges could not tell the samples apart)."""
+        if sim.node_id_check <= 0:
+            return
+        p = self.protocol
+        heard = frames_heard(sim.interface, sim.channel, sim.bitrate,
+                             [p.motion_id, p.current_id, p.status_id], sim.node_id_check)
+        if heard:
+            raise ConfigError('node_id', (
+                f'{p.node_id}: another inverter already sends '
+                f"{', '.join(f'0x{i:03X}' for i in sorted(heard))} on {sim.interface} "
+                f'{sim.channel}; two axes on one bus need distinct node IDs (0..{p.max_node_id})'))
 
     def _true_motor(self, scales: PlantScales):
         f = scales.factors()
@@ -386,7 +403,8 @@ class MotorSim(Node):
         elif f.get('missed') or f.get('unanswered'):
             level = DiagnosticStatus.WARN
         msg = f"{f['state']}" + (f" ({','.join(f['faults'])})" if f['faults'] else '')
-        status = DiagnosticStatus(level=level, name='motor_sim: inverter', hardware_id='motor_sim',
+        status = DiagnosticStatus(level=level, name=f'{diag_name(self)}: inverter',
+                                  hardware_id=diag_name(self),
                                   message=msg, values=[KeyValue(key=k, value=_fmt(x))
                                                        for k, x in f.items()])
         arr = DiagnosticArray(status=[status])

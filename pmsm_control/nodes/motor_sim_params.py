@@ -41,10 +41,12 @@ NODE_NAME = 'motor_sim'
 class SimSettings:
     """The simulated inverter's bus, files, clock and test-rig inputs."""
 
-    interface: str = 'remote'  # python-can interface: socketcan, virtual, remote, ...
-    channel: str = 'ws://127.0.0.1:54701/'  # CAN channel: vcan0, can0, ws://127.0.0.1:PORT/
+    interface: str = 'socketcan'  # python-can interface: socketcan, virtual, remote, ... (as drive_bridge's)
+    channel: str = 'vcan0'  # CAN channel: vcan0, can0, ws://127.0.0.1:PORT/ (as drive_bridge's)
     bitrate: int = field(default=1_000_000, metadata=param_range(10_000, 1_000_000, 1))  # [bit/s] (socketcan: set with ip link)
     dbc_file: str = ''  # DBC file; empty: the package config/pmsm_drive.dbc
+    node_id: int = field(default=0, metadata=param_range(0, 7, 1))  # the inverter's CAN node ID (one per axis on a bus): every frame ID is the DBC's + 2 x node_id (docs/can_protocol.md)
+    node_id_check: float = field(default=0.1, metadata=param_range(0.0, 10.0))  # [s] at start, listen this long for another inverter's feedback or status on this node ID and refuse to start if one is heard; 0: no check
     motor_file: str = ''  # motor and limits YAML; empty: the package config/motor.yaml
     mode: str = field(default='realtime', metadata={'choices': MODES})  # realtime (fixed-rate clock) or lockstep (one period per command)
     status_period: float = field(default=0.01, metadata=param_range(1.0e-5, 10.0))  # [s] DriveStatus interval (also sent on every change); >= control_period

@@ -95,6 +95,12 @@ class CommandValues(NamedTuple):
 assert StateValues._fields == STATE_FIELDS and CommandValues._fields == COMMAND_FIELDS
 
 
+def diag_name(node) -> str:
+    """The node's full name without the leading slash (``axis0/drive_bridge``): the
+    prefix of its /diagnostics status names, which several axes share."""
+    return node.get_fully_qualified_name().lstrip('/')
+
+
 def _pack(label: str, values, out: Float64MultiArray | None) -> Float64MultiArray:
     if out is None:
         out = Float64MultiArray()

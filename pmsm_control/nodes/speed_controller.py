@@ -38,14 +38,15 @@ from pmsm_control.drive_interface import (COMMAND_TOPIC, STATE_TOPIC, DriveComma
                                           DriveFeedback, fault_names)
 from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_PUBLISHER_QOS, LOOP_QOS,
                                          OBSERVED_QOS, SETPOINT_QOS, LayoutError,
-                                         command_msg, command_serializer, command_values, drain,
-                                         feedback_from_state, float64_serializer, node_time)
+                                         command_msg, command_serializer, command_values,
+                                         diag_name, drain, feedback_from_state,
+                                         float64_serializer, node_time)
 from pmsm_control.nodes.ros_params import declare
 
 #: loop-only settings: a change needs no new law
 _LOOP_ONLY = frozenset({'state_timeout', 'speed_limit'})
 THROTTLE_S = 1.0     # throttled warnings: at most one per second per kind
-OPERATOR_TOPICS = ('/speed', '/iq', '/id', '/d1_hat')
+OPERATOR_TOPICS = ('speed', 'iq', 'id', 'd1_hat')     # relative: in the node's namespace
 
 
 class SpeedController(Node):
@@ -78,7 +79,7 @@ class SpeedController(Node):
         self._write: Callable[[DriveCommand], None] | None = None   # composed: to the bridge
         self._state_sub = self.create_subscription(Float64MultiArray, STATE_TOPIC,
                                                    self._on_state, LOOP_QOS)
-        self.create_subscription(Float64, '/speed_ref', self._on_speed_ref, SETPOINT_QOS)
+        self.create_subscription(Float64, 'speed_ref', self._on_speed_ref, SETPOINT_QOS)
         # The stale-state watchdog is a plain thread, not an executor timer: at the
         # default state_timeout it wakes 200 times a second, and each executor wake-up
         # walks every entity of every node in the process under the GIL (inside
@@ -297,7 +298,7 @@ class SpeedController(Node):
             drive_faults=','.join(fault_names(loop.faults)),
             last_rejection=self._last_reason)
         status = DiagnosticStatus(
-            level=level, name=f'{self.get_name()}: control loop', hardware_id='',
+            level=level, name=f'{diag_name(self)}: control loop', hardware_id='',
             message=state, values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()])
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.get_clock().now().to_msg()
