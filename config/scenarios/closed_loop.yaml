@@ -10,6 +10,10 @@ scenarios:
     description: start to 600 r/min, 3 N m load applied at 0.6 s and removed at 1.1 s
     speed_ref: [[0.0, 62.831853]]          # 600 r/min
     load_torque: [[0.0, 0.0], [0.6, 3.0], [1.1, 0.0]]
+  - name: load_step_300
+    description: start to 300 r/min, 1.5 N m load applied at 0.4 s and removed at 1.2 s (the second axis of --axes 2)
+    speed_ref: [[0.0, 31.415927]]          # 300 r/min
+    load_torque: [[0.0, 0.0], [0.4, 1.5], [1.2, 0.0]]
   - name: load_step_600_delayed
     description: load_step_600 with one period of computation delay (a synchronous drive; the controller's one-step predictor on)
     computation_delay: 1

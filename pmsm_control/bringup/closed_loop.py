@@ -3,7 +3,8 @@
     make demo        # = tools/run-local install/pmsm_control/lib/pmsm_control/closed_loop
     closed_loop [--scenarios FILE] [--scenario NAME] [--mode lockstep|realtime]
                 [--transport inproc|remote] [--cpu auto|none|N] [--realtime-priority P]
-                [--drive PROFILE] [--drive-seed N] [--out DIR]
+                [--drive PROFILE] [--drive-seed N]
+                [--axes N [--node-ids 0,1,..]] [--bus virtual|remote] [--out DIR]
 
 It starts the installed nodes with this process's environment plus
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: with ``--transport inproc`` (default)
@@ -22,26 +23,44 @@ A node that dies or does not come up in time ends the run with one line and exit
 ``--drive PROFILE`` (default: the scenario's ``drive:``, ideal without one) puts that
 drive (model/drive.py) into motor_sim: the loop then runs on what it measures, and
 the offline run uses the same drive and seed from the same sample index.
-See docs/closed_loop.md.
+``--axes N``: N such loops in namespaces /axis0.. with node IDs 0.. on one
+python-can-remote bus, each in its own thread here; one axis that fails ends only
+itself (the others run on and report; then exit 2). See docs/closed_loop.md.
 """
 from __future__ import annotations
 
 import os
 import sys
+import threading
 from pathlib import Path
 
 from pmsm_control.bringup.orchestration import LoopError, run_loop, shut_down, start_nodes
 from pmsm_control.bringup.processes import Bringup, BringupError, child_env
-from pmsm_control.bringup.report import finish
-from pmsm_control.bringup.run_setup import DEFAULT_SCENARIO, TRANSPORTS, Setup
+from pmsm_control.bringup.report import finish, write_axes_summary
+from pmsm_control.bringup.run_setup import (DEFAULT_SCENARIO, TRANSPORTS, Axis, Setup,
+                                            default_out)
+
+MAX_AXES = 8
+#: --axes N without --scenario: axis i runs the i-th (cyclically); setpoints and loads differ
+DEFAULT_AXIS_SCENARIOS = (DEFAULT_SCENARIO, 'load_step_300')
 from pmsm_control.config_errors import EXIT_BAD_INPUT, ArgumentParser, ConfigError
 
 
 def parse_args(argv):
     p = ArgumentParser(prog='closed_loop', description=__doc__.split('\n')[0])
     p.add_argument('--scenarios', help='scenario file (default: config/scenarios/closed_loop.yaml)')
-    p.add_argument('--scenario', default=DEFAULT_SCENARIO,
-                   help='scenario name (default: %(default)s)')
+    p.add_argument('--scenario',
+                   help=f'scenario name, or one per axis comma-separated (default: '
+                        f'{DEFAULT_SCENARIO}; with --axes 2: {",".join(DEFAULT_AXIS_SCENARIOS)})')
+    p.add_argument('--axes', type=int, default=1,
+                   help='axes, each a complete loop in namespace /axisI on one CAN bus '
+                        f'(1..{MAX_AXES}; default: %(default)s: the root namespace)')
+    p.add_argument('--node-ids', help='CAN node ID of each axis, comma-separated '
+                                      '(default: 0, 1, ...; the same ID twice is refused)')
+    p.add_argument('--bus', choices=('virtual', 'remote'),
+                   help="virtual: python-can's in-process bus (one axis, inproc; the "
+                        'default then); remote: one python-can-remote bus on 127.0.0.1 '
+                        'shared by every process (the default for several axes)')
     p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
     p.add_argument('--transport', choices=TRANSPORTS, default='inproc',
                    help='inproc: the three nodes composed in one drive_stack process on '
@@ -76,21 +95,96 @@ def parse_args(argv):
     return p.parse_args(argv)
 
 
+def axes_of(args) -> list[Axis]:
+    """The axes of the run (``--axes``, ``--node-ids``, ``--scenario``, ``--bus``);
+    ConfigError before anything starts, e.g. two axes with one node ID."""
+    from pmsm_control.drive_can.protocol import DriveProtocol
+    n = args.axes
+    if not 1 <= n <= MAX_AXES:
+        raise ConfigError('--axes', f'must be 1..{MAX_AXES}, got {n}')
+    names = [x.strip() for x in args.scenario.split(',')] if args.scenario else \
+        [DEFAULT_AXIS_SCENARIOS[i % len(DEFAULT_AXIS_SCENARIOS)] for i in range(n)]
+    if len(names) not in (1, n) or not all(names):
+        raise ConfigError('--scenario', f'one scenario name, or one per axis ({n}), '
+                                        f'comma-separated; got {args.scenario!r}')
+    if args.node_ids is None:
+        ids = list(range(n))
+    else:
+        try:
+            ids = [int(x) for x in args.node_ids.split(',')]
+        except ValueError:
+            raise ConfigError('--node-ids', f'integers, comma-separated; got '
+                                            f'{args.node_ids!r}') from None
+    if len(ids) != n:
+        raise ConfigError('--node-ids', f'one per axis ({n}), got {len(ids)}')
+    top = DriveProtocol().max_node_id
+    for i, a in enumerate(ids):
+        if not 0 <= a <= top:
+            raise ConfigError('--node-ids', f'/axis{i}: node ID {a} outside 0..{top}')
+        if a in ids[:i]:
+            raise ConfigError('--node-ids', (
+                f'/axis{ids.index(a)} and /axis{i} both have node ID {a} on one CAN bus: '
+                f'each would take the other\'s frames for its own; give every axis its own '
+                f'node ID'))
+    if args.bus is None:
+        args.bus = 'remote' if n > 1 or args.transport == 'remote' else 'virtual'
+    if args.bus == 'virtual' and (n > 1 or args.transport == 'remote'):
+        raise ConfigError('--bus', "virtual is python-can's bus inside one process: several "
+                                   'axes, or one process per node, need remote')
+    out = args.out or default_out()
+    if n > 1 and out.exists() and any(out.iterdir()):
+        raise ConfigError('--out', f'{out} exists and is not empty')
+    return [Axis(i, n, ids[i], names[i % len(names)], out) for i in range(n)]
+
+
+class AxisRun:
+    """One axis's run in its own thread: its nodes' driver, result or failure."""
+
+    def __init__(self, setup: Setup, view, driver, args):
+        self.setup, self.view, self.driver, self.args = setup, view, driver, args
+        self.wall = None
+        self.codes: dict = {}
+        self.error: str | None = None
+        self.thread = threading.Thread(target=self._run, name=f'axis{setup.axis.index}',
+                                       daemon=True)
+
+    @property
+    def label(self) -> str:
+        return self.setup.namespace or 'axis'
+
+    def _run(self) -> None:
+        s, a = self.setup, self.args
+        started = (lambda: print(f'{s.namespace}: nodes up, running {s.scenario.name}',
+                                 flush=True)) if s.namespace else None
+        try:
+            self.wall = run_loop(s, self.view, self.driver, a.startup_timeout,
+                                 a.stall_timeout, on_start=started)
+        except (BringupError, LoopError) as exc:
+            self.error = str(exc)
+        finally:
+            # this axis's processes stop now, whatever the others do (not the shared bus)
+            self.codes = shut_down(self.view, server=len(self.args.axes_list) == 1)
+
+
 def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        setup = Setup(args)
+        args.axes_list = axes_of(args)
+        setups = [Setup(args, axis) for axis in args.axes_list]
     except ConfigError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    setup.out.mkdir(parents=True, exist_ok=True)
+    several = len(setups) > 1
+    out = setups[0].out.parent if several else setups[0].out
+    for s in setups:
+        s.out.mkdir(parents=True, exist_ok=True)
     # This process's own node (the scenario driver) stays on this machine too, not
     # only its children: discovery is read from the environment at rclpy.init().
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    env = child_env({'ROS_LOG_DIR': str((setup.out / 'logs' / 'ros').resolve())})
+    env = child_env({'ROS_LOG_DIR': str((out / 'logs' / 'ros').resolve())})
     # This process only (the nodes keep Fast DDS's defaults): a 5 ms heartbeat, so that
     # a breakpoint's acknowledgement takes milliseconds, not the default 3 s (the file
     # says why). A profile the user chose is left alone.
@@ -98,32 +192,63 @@ def main(argv=None) -> int:
         from pmsm_control.config_files import package_config
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(
             package_config('fastdds_closed_loop_driver.xml'))
-    drv = None
+    runs: list[AxisRun] = []
     try:
-        with Bringup(setup.out / 'logs', env) as b:
-            start_nodes(setup, b)
+        with Bringup(out / 'logs', env) as b:
+            if several:
+                b.start_can_server()               # the one bus of every axis
+            views = [b.view(s.axis.prefix) for s in setups]
+            try:
+                for s, v in zip(setups, views):
+                    start_nodes(s, v)
+            except BringupError:
+                b.stop_all()
+                raise
             try:
                 rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
                 from pmsm_control.bringup.driver import Driver
-                drv = Driver()
-                wall = run_loop(setup, b, drv, args.startup_timeout, args.stall_timeout)
+                runs = [AxisRun(s, v, Driver(s.namespace), args) for s, v in zip(setups, views)]
+                for r in runs:
+                    r.thread.start()
+                for r in runs:
+                    while r.thread.is_alive():
+                        r.thread.join(0.1)
             finally:
-                codes = shut_down(b)          # in this order on every path
-            rows, d1 = drv.all_rows(), list(drv.d1_hat)
-    except (BringupError, LoopError) as exc:
+                for r in runs:
+                    if r.thread.is_alive() or not r.codes:
+                        r.codes = shut_down(r.view, server=not several)
+                if several and b.get('can_server') is not None:
+                    b.stop('can_server')
+            results = [(r, r.driver.all_rows(), list(r.driver.d1_hat)) for r in runs]
+    except BringupError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print('error: interrupted; every process stopped', file=sys.stderr)
         return 130
     finally:
-        if drv is not None:
-            drv.close()
+        for r in runs:
+            r.driver.close()
         if rclpy.ok():
             rclpy.try_shutdown()
-    doc = finish(setup, rows, d1, wall, codes)
+    docs = []
+    for r, rows, d1 in results:
+        if r.error is None:
+            docs.append(finish(r.setup, rows, d1, r.wall, r.codes))
+            _print_axis(docs[-1], r.setup, r.wall, several)
+    failed = [r for r, *_ in results if r.error is not None]
+    if several:
+        summary = write_axes_summary(out, [r for r, *_ in results], docs)
+        print(f'  axes summary: {summary}')
+    for r in failed:
+        print(f'error: {r.setup.namespace + ": " if several else ""}{r.error}', file=sys.stderr)
+    return EXIT_BAD_INPUT if failed else 0
+
+
+def _print_axis(doc: dict, setup: Setup, wall: float, several: bool) -> None:
     c = doc['comparison']
-    print(f"closed loop {doc['scenario']} ({doc['mode']}, {doc['transport']}, "
+    head = f'{setup.namespace} (node ID {setup.node_id}) ' if several else ''
+    print(f"{head}closed loop {doc['scenario']} ({doc['mode']}, {doc['transport']}, "
           f"{doc['controller']}): {doc['samples']} "
           f"samples in {wall:.2f} s wall ({doc['periods_per_s']:.0f} periods/s)")
     print(f"  speed vs offline simulator: RMS {c['speed_rms']:.3g} rad/s, max "
@@ -136,7 +261,6 @@ def main(argv=None) -> int:
         print(f'  note: {note}')
     for key, path in doc['files'].items():
         print(f'  {key}: {path}')
-    return 0
 
 
 if __name__ == '__main__':

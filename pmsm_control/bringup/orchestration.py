@@ -60,8 +60,10 @@ def _wait(cond, timeout: float, what, b: Bringup, drv: Driver | None = None,
 
 
 def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
-             stall_timeout: float) -> float:
+             stall_timeout: float, on_start=None) -> float:
     """Drive the scenario through the running nodes; returns the wall time of the run.
+    ``b``: the Bringup, or one axis's view of it; ``on_start()``: called once the nodes
+    are up.
 
     First the pre-roll (setup.k0 = loop_compare.PREROLL + delay samples at rest, speed_ref 0, no load:
     the drive gets enabled), then the scenario from motor_sim's sample k0.
@@ -75,6 +77,8 @@ def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
         return not state['missing']
     _wait(up, startup_timeout, lambda: f'nodes did not come up within {startup_timeout:g} s '
           f"(still waiting for: {'; '.join(state['missing'])})", b)
+    if on_start is not None:
+        on_start()
     Ts, n, k0 = setup.Ts, setup.scenario.steps, setup.k0
     lock = setup.mode == 'lockstep'
     # motor_sim sample numbers: the pre-roll, then the scenario shifted by k0
@@ -122,9 +126,10 @@ def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
     return time.monotonic() - t_run
 
 
-def shut_down(b: Bringup) -> dict[str, int | None]:
+def shut_down(b: Bringup, server: bool = True) -> dict[str, int | None]:
     """Controller first, then the bridge (its SIGINT sends the disable frame), then the
-    inverter (it writes its figures), the recorder (finishes the MCAP), the server.
+    inverter (it writes its figures), the recorder (finishes the MCAP), the server
+    (``server``; several axes: after the last axis).
     drive_stack keeps that order inside its one process (nodes/drive_stack.py)."""
     codes = {}
     if b.get('drive_stack') is not None:
@@ -134,7 +139,7 @@ def shut_down(b: Bringup) -> dict[str, int | None]:
             codes[name] = b.stop(name)
         time.sleep(0.2)                  # the disable frame reaches the held inverter
         codes['motor_sim'] = b.stop('motor_sim')
-    for name in ('mcap_recorder', 'can_server'):
+    for name in ('mcap_recorder', 'can_server') if server else ('mcap_recorder',):
         if b.get(name) is not None:
             codes[name] = b.stop(name)
     return codes
@@ -146,7 +151,8 @@ def start_nodes(setup: Setup, b: Bringup) -> None:
     params_dir.mkdir(exist_ok=True)
     setup.record = setup.record and (b.exe_dir / 'mcap_recorder').exists()
     inproc = setup.transport == 'inproc'
-    docs = setup.params(None if inproc else b.start_can_server())
+    docs = setup.params(b.start_can_server() if setup.shared_bus else None)
+    ns = ['-r', f'__ns:={setup.namespace}'] if setup.namespace else []
     if not setup.record:
         docs.pop('mcap_recorder', None)
 
@@ -163,7 +169,7 @@ def start_nodes(setup: Setup, b: Bringup) -> None:
             opts += ['--cpu', str(setup.cpu)]
         if setup.mode == 'realtime':
             opts += ['--switch-interval', str(REALTIME_SWITCH_INTERVAL)]
-        b.start('drive_stack', '--nodes', ','.join(NODES), *opts, '--ros-args', '--params-file',
-                write('drive_stack', stack))
+        b.start('drive_stack', '--nodes', ','.join(NODES), *opts, '--ros-args', *ns,
+                '--params-file', write('drive_stack', stack))
     for name, doc in docs.items():
-        b.start(name, '--ros-args', '--params-file', write(name, doc))
+        b.start(name, '--ros-args', *ns, '--params-file', write(name, doc))

@@ -167,6 +167,10 @@ class Bringup:
                 raise BringupError(f'{c.name} exited with code {rc} '
                                    f'(log {c.log_path}: {c.tail(3)})')
 
+    def view(self, prefix: str) -> 'AxisView':
+        """The children of one axis (names starting with ``prefix``), plus the shared bus."""
+        return AxisView(self, prefix)
+
     def get(self, name: str) -> Child | None:
         return next((c for c in self.children if c.name == name), None)
 
@@ -178,3 +182,48 @@ class Bringup:
         """Stop every child, the last started first (the CAN server goes last)."""
         for c in reversed(self.children):
             c.stop(timeout)
+
+
+class AxisView:
+    """One axis of a multi-axis bring-up: the Bringup's interface over the children
+    whose names start with ``prefix`` (``axis1_drive_stack``, ...). ``check_alive``
+    watches those and the shared CAN server only, so that a dead process of one axis
+    ends that axis's run, not the others'."""
+
+    SHARED = ('can_server',)
+
+    def __init__(self, bringup: Bringup, prefix: str):
+        self.bringup = bringup
+        self.prefix = prefix
+        self.log_dir = bringup.log_dir
+        self.exe_dir = bringup.exe_dir
+
+    @property
+    def can_url(self) -> str:
+        return self.bringup.can_url
+
+    def start(self, name: str, *args: str, log_name: str | None = None) -> Child:
+        return self.bringup.start(name, *args, log_name=self.prefix + (log_name or name))
+
+    def start_can_server(self, timeout: float = 20.0) -> str:
+        return self.bringup.can_url or self.bringup.start_can_server(timeout)
+
+    def get(self, name: str) -> Child | None:
+        return self.bringup.get(self.prefix + name)
+
+    def stop(self, name: str, timeout: float = 10.0) -> int | None:
+        return self.bringup.stop(self.prefix + name, timeout)
+
+    def check_alive(self) -> None:
+        for c in self.bringup.children:
+            if c.name.startswith(self.prefix) or c.name in self.SHARED:
+                rc = c.popen.poll()
+                if rc is not None:
+                    raise BringupError(f'{c.name} exited with code {rc} '
+                                       f'(log {c.log_path}: {c.tail(3)})')
+
+    def stop_all(self, timeout: float = 10.0) -> None:
+        """Stop this axis's children, the last started first (not the shared server)."""
+        for c in reversed(self.bringup.children):
+            if c.name.startswith(self.prefix):
+                c.stop(timeout)

@@ -63,11 +63,13 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
     if stats.get('trips'):
         notes.append(f"the drive tripped {stats['trips']} time(s): faults {stats.get('faults')}")
     files = {'trace': str(out / 'trace.csv'), 'offline trace': str(out / 'offline_trace.csv'),
-             'motor_sim figures': str(stats_path), 'node logs': str(out / 'logs')}
+             'motor_sim figures': str(stats_path), 'node logs': str(setup.axis.log_dir)}
     bags = sorted((out / 'log').glob('*.mcap')) if setup.record else []
     if bags:
         files['MCAP log'] = ', '.join(str(p) for p in bags)
     doc = {'scenario': sc.name, 'description': sc.description, 'mode': setup.mode,
+           'namespace': setup.namespace or '/', 'node_id': setup.node_id,
+           'bus': 'remote' if setup.shared_bus else 'virtual',
            'transport': setup.transport, 'cpu': setup.cpu, 'realtime_priority': setup.priority,
            'computation_delay': setup.delay, 'drive': setup.drive.as_dict(),
            'controller': setup.controller.name, 'control_period': setup.Ts,
@@ -87,3 +89,47 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
     doc['files'].update(report=str(md), report_json=str(js))
     write_report(out, doc)
     return doc
+
+
+def write_axes_summary(out, runs, docs: list[dict]):
+    """out/report.md and out/report.json of a run of several axes: one row per axis
+    (its own report beside its trace in out/axisI/), a failed axis with its reason."""
+    by_ns = {d['namespace']: d for d in docs}
+    rows = []
+    for r in runs:
+        s = r.setup
+        d = by_ns.get(s.namespace)
+        row = {'namespace': s.namespace, 'node_id': s.node_id, 'scenario': s.scenario.name,
+               'description': s.scenario.description}
+        if d is None:
+            row.update(status='failed', reason=r.error)
+        else:
+            c = d['comparison']
+            row.update(status=d['status']['closed_loop']['status'],
+                       reason=d['status']['closed_loop']['reason'], samples=d['samples'],
+                       wall_s=d['wall_s'], periods_per_s=d['periods_per_s'],
+                       speed_rms_vs_offline=c['speed_rms'],
+                       speed_max_abs_vs_offline=c['speed_max_abs'],
+                       drive_disabled_at_end=d['drive_disabled_at_end'],
+                       metrics=d['metrics']['closed_loop'],
+                       report=d['files'].get('report_json'))
+        rows.append(row)
+    js = out / 'report.json'
+    js.write_text(json.dumps({'axes': rows}, indent=1, default=str) + '\n')
+    lines = ['# closed_loop: several axes on one CAN bus', '',
+             '| axis | node ID | scenario | status | samples | periods/s | speed RMS vs offline '
+             '[rad/s] | drive disabled at end | report |',
+             '|---|---|---|---|---|---|---|---|---|']
+    for row in rows:
+        if row['status'] == 'failed':
+            lines.append(f"| {row['namespace']} | {row['node_id']} | {row['scenario']} | "
+                         f"FAILED: {row['reason']} | | | | | |")
+        else:
+            lines.append(f"| {row['namespace']} | {row['node_id']} | {row['scenario']} | "
+                         f"{row['status']} | {row['samples']} | {row['periods_per_s']:.0f} | "
+                         f"{row['speed_rms_vs_offline']:.3g} | "
+                         f"{'yes' if row['drive_disabled_at_end'] else 'NO'} | "
+                         f"{row['report']} |")
+    md = out / 'report.md'
+    md.write_text('\n'.join(lines) + '\n')
+    return md

@@ -24,8 +24,10 @@ RECORDED = ['speed_ref', 'load_torque', 'drive/state', 'drive/command', 'speed',
 DEFAULT_SCENARIO = 'load_step_600'
 
 
-def _ros_params(node: str, values: dict) -> dict:
-    """A ROS 2 parameter file document; dotted names become nested mappings."""
+def _ros_params(node: str, values: dict, namespace: str = '') -> dict:
+    """A ROS 2 parameter file document; dotted names become nested mappings. In a
+    namespace the key is the node's full name (``/axis0/motor_sim``): a bare name
+    matches the node in the root namespace only."""
     nested: dict = {}
     for name, value in values.items():
         d = nested
@@ -33,13 +35,29 @@ def _ros_params(node: str, values: dict) -> dict:
         for part in path:
             d = d.setdefault(part, {})
         d[last] = value
-    return {node: {'ros__parameters': nested}}
+    return {f'{namespace}/{node}' if namespace else node: {'ros__parameters': nested}}
+
+
+def default_out() -> Path:
+    return Path('out') / f"closed_loop-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
+
+
+class Axis:
+    """One axis of a run: its namespace, CAN node ID, scenario and output directory
+    (one axis: the root namespace, node ID 0, the output directory itself)."""
+
+    def __init__(self, index: int, count: int, node_id: int, scenario: str, out: Path):
+        self.index, self.node_id, self.scenario = index, node_id, scenario
+        self.namespace = f'/axis{index}' if count > 1 else ''
+        self.prefix = f'axis{index}_' if count > 1 else ''    # its processes' log names
+        self.out = out / f'axis{index}' if count > 1 else out
+        self.log_dir = out / 'logs'          # every process's log, axis-prefixed names
 
 
 class Setup:
     """Everything decided before any process starts (bad input fails here, exit 2)."""
 
-    def __init__(self, args):
+    def __init__(self, args, axis: Axis | None = None):
         from pmsm_control.control.registry import controller_class, load_gains_file, make_controller
         from pmsm_control.control.shaper import ShaperGains
         from pmsm_control.experiments.scenario import load_scenarios, select, true_motor
@@ -68,7 +86,9 @@ class Setup:
         self.priority = args.realtime_priority if args.mode == 'realtime' else 0
         self.scen_file = Path(args.scenarios) if args.scenarios else \
             package_config('scenarios/closed_loop.yaml')
-        scenario = select(load_scenarios(self.scen_file), [args.scenario])[0]
+        self.axis = axis or Axis(0, 1, 0, args.scenario or DEFAULT_SCENARIO,
+                                 args.out or default_out())
+        scenario = select(load_scenarios(self.scen_file), [self.axis.scenario])[0]
         from pmsm_control.experiments.cli import with_drive
         scenario = with_drive([scenario], args.drive, args.drive_seed)[0]
         self.drive = scenario.drive
@@ -106,11 +126,14 @@ class Setup:
                            ('--stall-timeout', args.stall_timeout)):
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(key, f'must be > 0, got {value:g}')
-        stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
-        self.out = args.out or Path('out') / f'closed_loop-{stamp}'
+        self.out = self.axis.out
         if self.out.exists() and any(self.out.iterdir()):
             raise ConfigError('--out', f'{self.out} exists and is not empty')
+        self.namespace, self.node_id = self.axis.namespace, self.axis.node_id
         self.record = not args.no_record
+        # One bus between processes (python-can-remote): every node in its own process
+        # (transport remote), or several axes on one bus; else python-can's in-process bus.
+        self.shared_bus = args.transport == 'remote' or getattr(args, 'bus', None) == 'remote'
 
     def drive_params(self) -> dict:
         """motor_sim's drive.* parameters: every value of the drive (so an inline or
@@ -131,6 +154,7 @@ class Setup:
         sc, lock = self.scenario, self.mode == 'lockstep'
         bus = {'interface': 'remote', 'channel': can_url} if can_url else \
             {'interface': 'virtual', 'channel': VIRTUAL_CHANNEL}
+        bus['node_id'] = self.node_id
         motor_sim = {**bus, 'mode': self.mode,
                      'control_period': self.Ts, 'motor_file': str(self.motor_file.resolve()),
                      'load_torque': 0.0,                    # the pre-roll has no load
@@ -150,10 +174,11 @@ class Setup:
             # longer than any hold of a loaded machine.
             bridge.update(command_timeout=30.0, feedback_timeout=30.0)
             ctrl['state_timeout'] = 10.0
-        docs = {'motor_sim': _ros_params('motor_sim', motor_sim),
-                'drive_bridge': _ros_params('drive_bridge', bridge),
-                'speed_controller': _ros_params('speed_controller', ctrl)}
+        ns = self.namespace
+        docs = {'motor_sim': _ros_params('motor_sim', motor_sim, ns),
+                'drive_bridge': _ros_params('drive_bridge', bridge, ns),
+                'speed_controller': _ros_params('speed_controller', ctrl, ns)}
         if self.record:
             docs['mcap_recorder'] = _ros_params('mcap_recorder', {
-                'output': str((self.out / 'log').resolve()), 'topics': RECORDED})
+                'output': str((self.out / 'log').resolve()), 'topics': RECORDED}, ns)
         return docs

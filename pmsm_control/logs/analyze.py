@@ -199,15 +199,20 @@ def log_status(trace: dict[str, np.ndarray], limits, **options):
 
 
 def analyze_log(path: str, sample_period: float | None = None, limits=None,
-                status_options: dict | None = None) -> dict:
+                status_options: dict | None = None, namespace: str = '') -> dict:
     """Read one log; return {'path', 'trace', 'metrics', 'status', 'counts', ...}.
 
     ``limits``: the drive's DriveLimits for the run status (default: DriveLimits()).
+    ``namespace``: the axis whose topics to read (``/axis0``: /axis0/speed, ...).
     """
     from pmsm_control.experiments.metrics import compute_metrics, ripple_metrics
     from pmsm_control.model.params import DriveLimits
 
-    log = read_log(path, topics=NEEDED)
+    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    log = read_log(path, topics=[ns + t for t in NEEDED])
+    if ns:         # the axis's names as the root namespace's
+        log.series = {t[len(ns):] if t.startswith(ns + '/') else t: s
+                      for t, s in log.series.items()}
     trace = trace_from_log(log, sample_period)
     try:
         metrics = compute_metrics(trace['t'], trace['speed_ref'], trace['speed'],
@@ -316,6 +321,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--json', type=Path, help='write metrics and counts as JSON here')
     p.add_argument('--plots', type=Path, help='write speed/i_q/d1_hat plots (PNG) here')
     p.add_argument('--csv', type=Path, help='write one trace CSV per log here')
+    p.add_argument('--namespace', default='', metavar='NS',
+                   help="the axis's namespace in the log (closed_loop --axes: /axis0, ...); "
+                        'default: the root namespace')
     p.add_argument('--sample-period', type=float, metavar='TS',
                    help="time base = the drive's sample counter x TS [s] (lockstep logs)")
     p.add_argument('--motor', type=Path, metavar='FILE',
@@ -354,7 +362,8 @@ def main(argv=None) -> int:
     limits = _limits(args.motor)
     results = []
     for path in args.logs:
-        results.append(analyze_log(path, args.sample_period, limits, options))
+        results.append(analyze_log(path, args.sample_period, limits, options,
+                                   args.namespace))
         for w in results[-1]['warnings']:
             print(f'warning: {w}', file=sys.stderr)
     names = _names(args.logs)
