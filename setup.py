@@ -16,6 +16,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.yaml')),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml') + glob('config/*.dbc') +
          glob('config/*.xml')),
         ('share/' + PACKAGE + '/config/scenarios', glob('config/scenarios/*.yaml')),

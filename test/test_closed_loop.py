@@ -331,7 +331,9 @@ def test_a_node_that_dies_ends_the_run_with_one_line_and_no_leftovers(ros_env, t
                     cmd = Path(f'/proc/{pid}/cmdline').read_bytes()
                 except OSError:
                     continue
-                if victim_name.encode() in cmd.rstrip(b'\0').split(b'\0')[-1] and b'--params-file' in cmd:
+                # the installed executable named victim_name (after its interpreter)
+                exe = b'/lib/pmsm_control/' + victim_name.encode()
+                if any(c.endswith(exe) for c in cmd.split(b'\0')[:3]):
                     victim = pid
             time.sleep(0.05)
         assert victim is not None, f'{victim_name} never started'

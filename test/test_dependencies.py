@@ -132,6 +132,8 @@ def test_every_pip_distribution_is_in_requirements_in():
               if ln.strip() and not ln.startswith('#')}
     for row in readme_table():
         for dist in row['pip distribution'].split(','):
+            if dist.strip() == NO_KEY:      # a ROS package that PyPI does not have (launch)
+                continue
             assert dist.strip().lower() in wanted, f'{dist.strip()} missing from requirements.in'
 
 

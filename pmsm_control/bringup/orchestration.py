@@ -8,7 +8,7 @@ import time
 import yaml
 
 from pmsm_control.bringup.driver import Driver
-from pmsm_control.bringup.processes import Bringup
+from pmsm_control.bringup.processes import Bringup, BringupError
 from pmsm_control.bringup.run_setup import NODES, REALTIME_SWITCH_INTERVAL, RECORDED, Setup
 
 
@@ -171,5 +171,22 @@ def start_nodes(setup: Setup, b: Bringup) -> None:
             opts += ['--switch-interval', str(REALTIME_SWITCH_INTERVAL)]
         b.start('drive_stack', '--nodes', ','.join(NODES), *opts, '--ros-args', *ns,
                 '--params-file', write('drive_stack', stack))
+    else:
+        # One process per node: the processes of launch/sim.launch.yaml, with this run's
+        # parameter file and bus as its arguments (the file is exercised, not parsed only).
+        from pmsm_control.bringup.launch_file import LaunchFileError, expand, launch_path
+        combined = {}
+        for name in (*NODES, 'mcap_recorder'):
+            combined.update(docs.pop(name, {}))
+        try:
+            sim = expand(launch_path('sim.launch.yaml'), {
+                'interface': 'remote', 'channel': b.can_url, 'node_id': str(setup.node_id),
+                'namespace': setup.namespace, 'params_file': write('sim', combined),
+                'record_dir': str((setup.out / 'log').resolve())})
+        except LaunchFileError as exc:
+            raise BringupError(str(exc)) from None
+        for proc in sim.processes:
+            if proc.exec != 'mcap_recorder' or setup.record:
+                b.start(proc.exec, *proc.ros_args())
     for name, doc in docs.items():
         b.start(name, '--ros-args', *ns, '--params-file', write(name, doc))
