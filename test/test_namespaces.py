@@ -63,11 +63,13 @@ def test_nodes_under_a_namespace_run_the_loop_and_record_it(ros, axis):
             return cond()
         wait_for(step, timeout, interval=0.0, what=what)
     try:
+        def in_namespace(topic):
+            return node.count_publishers(f'{NS}/{topic}') + \
+                node.count_subscribers(f'{NS}/{topic}') >= 1
+        # every node up: each loop topic in the namespace (discovery takes its time)
         spin_until(lambda: node.count_subscribers(f'{NS}/speed_ref') >= 2 and
-                   node.count_publishers(f'{NS}/speed') >= 1, 120, 'the axis to come up')
-        for topic in LOOP_TOPICS:        # everything in the namespace, nothing at the root
-            assert node.count_publishers(f'{NS}/{topic}') + \
-                node.count_subscribers(f'{NS}/{topic}') >= 1, topic
+                   all(in_namespace(t) for t in LOOP_TOPICS), 120, 'the axis to come up')
+        for topic in LOOP_TOPICS:        # and nothing at the root
             assert node.count_publishers(f'/{topic}') == 0, topic
             assert node.count_subscribers(f'/{topic}') == 0, topic
         msg = Float64()
