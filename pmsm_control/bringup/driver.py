@@ -18,13 +18,12 @@ class Driver:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Float64, Float64MultiArray
 
-        from pmsm_control.nodes.true_state import LOAD_TOPIC
+        from pmsm_control.nodes.true_state import LOAD_TOPIC, RUN_UNTIL_TOPIC, TRUE_STATE_TOPIC
         from pmsm_control.nodes.ros_msgs import SETPOINT_QOS
 
         self.node = rclpy.create_node('closed_loop', namespace=namespace or None)
         self.namespace = self.node.get_namespace()
-        # motor_sim's private topics (~/...) as seen from this node, a sibling of it
-        true_state, run_until = 'motor_sim/true_state', 'motor_sim/run_until'
+        true_state, run_until = TRUE_STATE_TOPIC, RUN_UNTIL_TOPIC      # relative names
         ns = self.namespace.strip('/')
         self._bridge_diag = f'{ns}/drive_bridge:' if ns else 'drive_bridge:'
         deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100000,

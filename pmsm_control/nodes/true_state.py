@@ -11,10 +11,11 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from pmsm_control.model.sim_loop import ROW_FIELDS
 
-# Private (~/: under the node's own name) and relative names: in namespace /axis0
-# they are /axis0/motor_sim/true_state, /axis0/motor_sim/run_until, /axis0/load_torque.
-TRUE_STATE_TOPIC = '~/true_state'
-RUN_UNTIL_TOPIC = '~/run_until'
+# Relative names, the same for motor_sim and for an observer node beside it (a private
+# ~/true_state would resolve under the observer's own name): in namespace /axis0 they
+# are /axis0/motor_sim/true_state, /axis0/motor_sim/run_until, /axis0/load_torque.
+TRUE_STATE_TOPIC = 'motor_sim/true_state'
+RUN_UNTIL_TOPIC = 'motor_sim/run_until'
 LOAD_TOPIC = 'load_torque'
 #: one row per period of /motor_sim/true_state (model/sim_loop.py)
 TRUE_STATE_FIELDS = ROW_FIELDS
