@@ -16,6 +16,7 @@ motor_sim:
     load_torque: 0.0  # [N m] load torque T_L (also settable on /load_torque)
     true_state_batch: 50  # rows per /motor_sim/true_state message (0: not published) (read-only)
     stats_file: ''  # JSON file written at exit with the run figures; empty: none (read-only)
+    publish_clock: true  # lockstep: publish /clock (rosgraph_msgs/Clock) at t = k Ts, the simulated time that nodes with use_sim_time follow; real time: never (read-only)
     realtime_priority: 0  # SCHED_FIFO priority of the inverter clock thread, 1..99 (needs root or CAP_SYS_NICE; refused: a warning); 0: normal scheduling (read-only)
     control_period: 0.001  # [s] Ts: one feedback sample per period (read-only)
     pwm_period: 0.0001  # [s] PWM update interval (10 kHz switching); must divide control_period (read-only)

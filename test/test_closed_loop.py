@@ -121,10 +121,19 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, trans
     for topic in ('/drive/state', '/drive/command', '/speed', '/d1_hat'):
         assert n - 5 <= counts.get(topic, 0) <= n + 5, (topic, counts.get(topic), n)
     assert counts.get('/motor_sim/true_state', 0) > 0
-    # The metrics `analyze` computes from the log agree with the offline
-    # simulator's (lockstep: on the drive's sample clock, 1 ms per sample).
-    r = subprocess.run([str(executable('analyze')), str(out / 'log'), '--sample-period',
-                        '0.001', '--json', str(tmp_path / 'analyze.json')], env=ros_env,
+    # The log is on the simulated time: motor_sim publishes /clock at t = k Ts and the
+    # nodes and the recorder run with use_sim_time, so sample k of /drive/state is
+    # logged at k Ts (or the next tick, when that overtook it on its way), however long
+    # the wall clock took; and `analyze` computes the offline simulator's metrics from
+    # the log times alone, without --sample-period.
+    from pmsm_control.logs.series import read_log
+    st = read_log(out / 'log').series['/drive/state']
+    ts_ns = 1_000_000
+    dev = st.t_ns - st.t_ns[0] - (st.values[:, 0] - st.values[0, 0]) * ts_ns
+    assert st.t_ns[0] <= ts_ns and np.percentile(np.abs(dev), 99) <= ts_ns, dev
+    assert np.max(np.abs(dev)) <= 5 * ts_ns, np.max(np.abs(dev))
+    r = subprocess.run([str(executable('analyze')), str(out / 'log'),
+                        '--json', str(tmp_path / 'analyze.json')], env=ros_env,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-3000:]
     logged = json.loads((tmp_path / 'analyze.json').read_text())['logs'][0]

@@ -152,9 +152,16 @@ def test_load_set_through_the_parameter_service_and_disables_answering_in_lockst
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
     start, b, tmp = rig
     child, ctrl = start('mode:=lockstep')
     node = rclpy.create_node('motor_sim_rig_user')
+    ticks = []
+    node.create_subscription(Clock, '/clock', lambda m: ticks.append(
+        m.clock.sec * 10**9 + m.clock.nanosec), QoSProfile(depth=1000,
+                                                           reliability=ReliabilityPolicy.RELIABLE))
     try:
         client = AsyncParameterClient(node, 'motor_sim')
         deadline = time.monotonic() + 60
@@ -177,6 +184,12 @@ def test_load_set_through_the_parameter_service_and_disables_answering_in_lockst
             ctrl.command(k, 0.0, 0.0, enable=False)
             k, omega, *_ = ctrl.next_sample(after=k)
         assert k == 50 and omega < -1.0, (k, omega)   # -T_L/J t = -37 rad/s at 50 ms
+        # the simulated time: /clock at t = k Ts, in steps of one period, up to t_50
+        deadline = time.monotonic() + 30
+        while (not ticks or ticks[-1] < 50_000_000) and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        assert ticks[-1] == 50_000_000, ticks[-5:]
+        assert all(t % 1_000_000 == 0 for t in ticks) and ticks == sorted(ticks)
         child.stop()
         stats = json.loads((tmp / 'stats.json').read_text())
         # every disable was its sample's answer: no period ran unanswered

@@ -141,6 +141,28 @@ def test_replay_unwritable_schedule_is_one_error_line(spawn, tmp_path):
         and 'No such file or directory' in errors[0], rep.output()
 
 
+def test_replay_clock_gives_a_sim_time_recorder_the_log_times(spawn, tmp_path):
+    """``replay --clock``: /clock carries the log time being played; a recorder with
+    use_sim_time stamps the replayed messages with it, so the new log has the old
+    log's times (to within the clock's tick), not the wall time of the replay."""
+    n = make_log(tmp_path / 'src')
+    rec = spawn('mcap_recorder', '--ros-args', '-p', f'output:={tmp_path / "sim"}',
+                '-p', 'topics:=[/speed]', '-p', 'use_sim_time:=true')
+    rep = spawn('replay', str(tmp_path / 'src'), '--wait-for-subscribers', '--topics',
+                '/speed', '--clock', '100')
+    assert rep.popen.wait(120) == 0, rep.output()
+    assert rec.stop() == 0, rec.output()
+    got = read_log(tmp_path / 'sim').series['/speed']
+    assert len(got.t_ns) == n
+    orig = T0 + got.values.astype(np.int64) * 2_000_000      # message k was logged at T0 + 2k ms
+    lag = orig - got.t_ns
+    # On the log's time base: never ahead of a message's own time (by more than a message
+    # overtaken by the next tick), typically within the 10 ms tick behind it (a stalled
+    # process on a loaded machine ticks late: the median, not the worst case).
+    assert T0 <= got.t_ns[0] and got.t_ns[-1] <= orig[-1] and np.all(np.diff(got.t_ns) >= 0)
+    assert lag.min() >= -2_000_000 and np.median(lag) <= 10_000_000, lag
+
+
 def test_replay_bad_log_is_one_error_line(spawn, tmp_path):
     (tmp_path / 'x.mcap').write_text('nope')
     rep = spawn('replay', str(tmp_path / 'x.mcap'))

@@ -174,11 +174,14 @@ class Setup:
             # longer than any hold of a loaded machine.
             bridge.update(command_timeout=30.0, feedback_timeout=30.0)
             ctrl['state_timeout'] = 10.0
+            # motor_sim publishes /clock at t = k Ts: the nodes (and the log) follow it
+            bridge['use_sim_time'] = ctrl['use_sim_time'] = True
         ns = self.namespace
         docs = {'motor_sim': _ros_params('motor_sim', motor_sim, ns),
                 'drive_bridge': _ros_params('drive_bridge', bridge, ns),
                 'speed_controller': _ros_params('speed_controller', ctrl, ns)}
         if self.record:
             docs['mcap_recorder'] = _ros_params('mcap_recorder', {
-                'output': str((self.out / 'log').resolve()), 'topics': RECORDED}, ns)
+                'output': str((self.out / 'log').resolve()), 'topics': RECORDED,
+                'use_sim_time': lock}, ns)
         return docs

@@ -14,10 +14,12 @@ the omega of ``/drive/state``), times are log (receive) times:
 - the trace starts at the first ``/speed_ref`` message (the commanded setpoint is
   unknown before it); ``load_torque`` is 0 before its first message, so publish the
   initial load before the setpoint for a run that starts loaded;
-- ``--sample-period TS``: use the drive's sample clock instead of log times. A
-  lockstep run (closed_loop, motor_sim ``mode: lockstep``) advances simulated time
-  by TS per answered sample, however long the wall clock took, so its log times are
-  not its time. Sample k of ``/drive/state`` is at (seq_k - seq_0) TS, and the speed
+- a lockstep log of closed_loop is on the simulated time (motor_sim's /clock, the
+  recorder with use_sim_time): its log times are the run's time as they are;
+- ``--sample-period TS``: use the drive's sample clock instead of log times, for a
+  lockstep log recorded on the wall clock (older runs, a recorder without
+  use_sim_time): such a run advances simulated time by TS per answered sample,
+  however long the wall clock took, so its log times are not its time. Sample k of ``/drive/state`` is at (seq_k - seq_0) TS, and the speed
   is that sample's omega (by seq, not by log time: a recorder behind a lockstep loop
   does not keep log times in order across topics), i_d and i_q that sample's
   currents, u_d and u_q the command answering it (by its seq); every other message is put

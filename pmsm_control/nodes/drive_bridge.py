@@ -61,7 +61,8 @@ from pmsm_control.drive_interface import (COMMAND_TOPIC, STATE_TOPIC, DriveComma
 from pmsm_control.nodes.ros_params import declare
 from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_PUBLISHER_QOS, LOOP_QOS,
                                          LayoutError, command_from_msg, diag_name, drain,
-                                         node_time, state_msg, state_serializer, state_values)
+                                         node_time, state_msg, state_serializer, state_values,
+                                         steady_timer)
 
 NODE_NAME = 'drive_bridge'
 #: take effect at configure (the bus is opened with them)
@@ -190,7 +191,7 @@ class DriveBridge(LifecycleNode):
         else:
             self.get_logger().error(f'{self.link.bus_down_reason}; retrying with backoff')
         period = self.get_parameter('diagnostics_period').value
-        self._diag_timer = self.create_timer(period, self._publish_diagnostics)
+        self._diag_timer = steady_timer(self, period, self._publish_diagnostics)
         return TransitionCallbackReturn.SUCCESS
 
     def _node_id_clash(self, cfg) -> str | None:

@@ -128,7 +128,9 @@ def _make_node():
             self._topic_info = TopicInfo
             self._seq: dict[str, int] = {}
             self._next_flush = time.monotonic() + self.chunk_interval
-            self.timer = self.create_timer(period, self._discover)
+            from pmsm_control.nodes.ros_msgs import steady_timer
+            self.timer = steady_timer(self, period, self._discover)
+            self.now = self._log_clock()
             self.get_logger().info(f'recording {self.topics} into {self.writer.bag_dir}/')
 
         def _discover(self) -> None:
@@ -159,12 +161,13 @@ def _make_node():
                 durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
                               for i in infos)
                 self.queue.append(info)   # declared (in write_pending) before its messages
-                append, clock = self.queue.append, time.time_ns
+                append, clock = self.queue.append, self.now
 
                 # One-argument callback: rclpy's EventsExecutor cannot pass message info
                 # (SystemError in 7.1.6), so the log time is taken here, as rosbag2 takes
-                # node->now() in its callback; publish time = log time. The callback only
-                # appends (deque.append is atomic): 1 kHz x 9 topics leaves no CPU to spare.
+                # node->now() in its callback (system time, or the simulated time:
+                # _log_clock); publish time = log time. The callback only appends
+                # (deque.append is atomic): 1 kHz x 9 topics leaves no CPU to spare.
                 def on_message(data, topic=topic):
                     append((topic, clock(), data))
                 self.subs[topic] = self.create_subscription(
@@ -173,6 +176,26 @@ def _make_node():
                                        f"({'reliable' if reliable else 'best effort'})")
             if all(t in self.subs for t in self.topics):
                 self.timer.cancel()   # every topic found: stop polling the graph
+
+        def _log_clock(self):
+            """The node's clock as log time [ns]: the system clock, or with use_sim_time
+            the simulated time of /clock, as rosbag2 stamps. rclpy's time source keeps only
+            the newest /clock (keep last 1, best effort): a recorder behind a lockstep
+            loop would stamp its whole backlog with the newest time. So the recorder takes
+            every /clock message itself (reliable, as deep as its other subscriptions), in
+            the same executor and the same arrival order as the messages it stamps."""
+            if not self.get_parameter('use_sim_time').value:
+                return time.time_ns
+            from rosgraph_msgs.msg import Clock
+
+            from pmsm_control.nodes.ros_msgs import CLOCK_TOPIC, clock_ns
+            self._sim_ns = 0           # before the first /clock: time 0, as rosbag2
+
+            def on_clock(data):
+                self._sim_ns = clock_ns(data)
+            self._clock_sub = self.create_subscription(
+                Clock, CLOCK_TOPIC, on_clock, self._qos(True, False), raw=True)
+            return lambda: self._sim_ns
 
         def write_pending(self) -> None:
             """Write what the callbacks queued; close a chunk every chunk_interval."""

@@ -8,7 +8,10 @@ watchdog, current trip) clocked by ``RealtimeLoop`` or ``LockstepLoop``
 inverter's period must not wait on the executor. ROS carries only what a test
 rig adds to a drive: the load torque (/load_torque, a dynamometer), the lockstep
 hold point (/motor_sim/run_until), the true plant state (/motor_sim/true_state,
-for diagnostics and the closed_loop trace) and /diagnostics.
+for diagnostics and the closed_loop trace), /diagnostics and, in lockstep, the
+simulated time: /clock at t = k Ts (rosgraph_msgs/Clock), published when the
+simulation reaches t_k, before sample k goes out (also while held before it), so
+that nodes with use_sim_time, and a recorder, stamp with the simulated time.
 
 The drive (``drive.profile`` and inline ``drive.*`` values, model/drive.py): the
 feedback frames carry what that drive *measures* (encoder angle, estimated speed,
@@ -48,8 +51,9 @@ from pmsm_control.model.params import load_motor_file
 from pmsm_control.model.sim_loop import LockstepLoop, RealtimeLoop, ReceivedCommand
 from pmsm_control.nodes.motor_sim_params import (PlantScales, base_profile, build_config,
                                                  drive_specs, parameter_specs)
-from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, OBSERVED_QOS, SETPOINT_QOS, diag_name,
-                                         drain)
+from pmsm_control.nodes.ros_msgs import (CLOCK_QOS, CLOCK_TOPIC, DIAGNOSTICS_QOS, OBSERVED_QOS,
+                                         SETPOINT_QOS, ClockBytes, diag_name, drain,
+                                         steady_timer)
 from pmsm_control.nodes.ros_params import declare
 from pmsm_control.nodes.true_state import (LOAD_TOPIC, RUN_UNTIL_TOPIC,  # noqa: F401
                                            TRUE_STATE_FIELDS, TRUE_STATE_TOPIC, pack_rows,
@@ -122,7 +126,13 @@ class MotorSim(Node):
         self.create_subscription(Float64, LOAD_TOPIC, self._on_load, SETPOINT_QOS)
         self.create_subscription(Float64, RUN_UNTIL_TOPIC, self._on_run_until, SETPOINT_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.create_timer(1.0, self._publish_diagnostics)
+        steady_timer(self, 1.0, self._publish_diagnostics)
+        self._clock_pub = None
+        self._clock_k = -1
+        if self.mode == 'lockstep' and sim.publish_clock:
+            from rosgraph_msgs.msg import Clock
+            self._clock_bytes = ClockBytes(self.Ts)
+            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
         self._t_start = math.nan      # monotonic time of the first period
         self._t_last = math.nan       # ... and of the end of the latest one
         self.thread = threading.Thread(target=self._run, name='inverter-clock', daemon=True)
@@ -282,6 +292,10 @@ class MotorSim(Node):
         try:
             started = False
             while not self.stop.is_set():
+                if self._clock_pub is not None and self.inverter.k != self._clock_k:
+                    # the simulation is at t_k: the clock first, then whatever happens at t_k
+                    self._clock_k = self.inverter.k
+                    self._clock_pub.publish(self._clock_bytes(self._clock_k))
                 if self._gated():
                     self._hold()
                     started = False            # real time: a new deadline grid after a hold

@@ -53,6 +53,7 @@ class SimSettings:
     load_torque: float = field(default=0.0, metadata=param_range(-1.0e3, 1.0e3))  # [N m] load torque T_L (also settable on /load_torque)
     true_state_batch: int = field(default=50, metadata=param_range(0, 100_000, 1))  # rows per /motor_sim/true_state message (0: not published)
     stats_file: str = ''  # JSON file written at exit with the run figures; empty: none
+    publish_clock: bool = True  # lockstep: publish /clock (rosgraph_msgs/Clock) at t = k Ts, the simulated time that nodes with use_sim_time follow; real time: never
     realtime_priority: int = field(default=0, metadata=param_range(0, MAX_PRIORITY, 1))  # SCHED_FIFO priority of the inverter clock thread, 1..99 (needs root or CAP_SYS_NICE; refused: a warning); 0: normal scheduling
 
 

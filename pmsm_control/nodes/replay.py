@@ -1,7 +1,7 @@
 """replay: publish a recorded log back on its topics with the recorded timing.
 
     replay LOG [--rate R] [--start-offset S] [--topics /a,/b] [--loop]
-               [--wait-for-subscribers] [--delay S] [--schedule FILE]
+               [--wait-for-subscribers] [--delay S] [--schedule FILE] [--clock [HZ]]
 
 LOG: a bag directory or an .mcap file (ours or ``ros2 bag record``'s). The message
 type of each topic is the name of its schema (``std_msgs/msg/Float64``); the raw
@@ -15,6 +15,11 @@ wall_0 + round((t_i - t_0) / rate) in integer nanoseconds of the monotonic clock
 never published before it. ``--schedule FILE`` writes, per published message, its
 pass, topic, log time, deadline and publish time (CSV, ns), e.g. to see how late a
 loaded machine publishes, or to check --rate exactly.
+
+``--clock [HZ]`` (``ros2 bag play --clock``): publish /clock (rosgraph_msgs/Clock) with
+the log time being played, HZ times per wall second (default 40) and once before the
+first message, never ahead of the next message's log time; nodes with use_sim_time
+(and a recorder) then run on the log's own time base, also at ``--rate`` other than 1.
 """
 from __future__ import annotations
 
@@ -47,7 +52,12 @@ def parse_args(argv):
     p.add_argument('--schedule', metavar='FILE', default='',
                    help='write each message\'s pass, topic, log time, deadline and publish '
                         'time [ns, monotonic clock] to FILE (CSV)')
+    p.add_argument('--clock', type=float, nargs='?', const=40.0, metavar='HZ',
+                   help='publish /clock with the log time being played, HZ times per wall '
+                        'second (default 40, as ros2 bag play --clock)')
     args = p.parse_args(argv)
+    if args.clock is not None:
+        check_number('--clock', args.clock, minimum=0.0, maximum=10_000.0, strict=True)
     check_number('--rate', args.rate, minimum=0.0, strict=True)
     check_number('--start-offset', args.start_offset, minimum=0.0)
     check_number('--delay', args.delay, minimum=0.0)
@@ -137,6 +147,9 @@ def play(node, args, channels, t_first, stop: threading.Event, schedule=None,
     counts = {t: 0 for t in node.pubs}
     start_ns = t_first + int(args.start_offset * 1e9)
     t0_ns, wall0 = None, None
+    clock = getattr(node, 'clock_pub', None)
+    tick_ns = round(1e9 / args.clock) if clock is not None else None
+    next_tick = 0
     for ch, log_time, _pub, _seq, buf, s, e in iter_raw(args.log):
         pub = node.pubs.get(ch.topic)
         if pub is None or log_time < start_ns:
@@ -144,8 +157,20 @@ def play(node, args, channels, t_first, stop: threading.Event, schedule=None,
         if t0_ns is None:
             t0_ns, wall0 = log_time, time.monotonic_ns()
         deadline = wall0 + round((log_time - t0_ns) / args.rate)
-        while (left := deadline - time.monotonic_ns()) > 0 and not stop.wait(left * 1e-9):
-            pass                              # (a wait may end a hair early: wait again)
+        while True:
+            now = time.monotonic_ns()
+            if tick_ns is not None and now >= next_tick:
+                # the time being played, never past the message still to come
+                played = t0_ns + round((now - wall0) * args.rate)
+                clock.publish(_clock_msg(min(played, log_time)))
+                next_tick = now + tick_ns
+            left = deadline - now
+            if left <= 0:
+                break
+            if tick_ns is not None:
+                left = min(left, max(next_tick - now, 0))
+            if stop.wait(left * 1e-9):
+                break                         # (a wait may end a hair early: loop again)
         if stop.is_set():
             break
         published = time.monotonic_ns()
@@ -154,6 +179,13 @@ def play(node, args, channels, t_first, stop: threading.Event, schedule=None,
         if schedule is not None:
             schedule.write(f'{pass_no},{ch.topic},{log_time},{deadline},{published}\n')
     return counts
+
+
+def _clock_msg(t_ns: int):
+    from rosgraph_msgs.msg import Clock
+    m = Clock()
+    m.clock.sec, m.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
+    return m
 
 
 def main(argv=None) -> int:
@@ -185,6 +217,11 @@ def main(argv=None) -> int:
             node.get_logger().warn(f'{topic}: type {type_name!r} is not installed; skipped')
             continue
         node.pubs[topic] = node.create_publisher(cls, topic, _qos(qos_yaml, args.depth))
+    if args.clock is not None:
+        from rosgraph_msgs.msg import Clock
+
+        from pmsm_control.nodes.ros_msgs import CLOCK_QOS, CLOCK_TOPIC
+        node.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
     if args.wait_for_subscribers:
         deadline = time.monotonic() + args.wait_timeout
         while any(p.get_subscription_count() == 0 for p in node.pubs.values()):

@@ -39,6 +39,7 @@ import time
 from typing import NamedTuple
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
 from pmsm_control.drive_interface import (COMMAND_FIELDS, COMMAND_LABEL, NO_FAULT, STATE_FIELDS,
@@ -61,6 +62,11 @@ OPERATOR_QOS = _qos(1000)   # operator topics' subscribers: up to 1000 unread sa
 #: the publishers of /speed, /iq, /id, /d1_hat and the true state: observers may lag
 OBSERVED_QOS = _qos(OBSERVER_HISTORY)
 DIAGNOSTICS_QOS = _qos(10)  # /diagnostics: rclpy's default profile, stated explicitly
+#: /clock, absolute by convention. Reliable and deep like the loop publishers, so that a
+#: recorder behind a lockstep loop gets every tick (rclpy's own time source subscribes
+#: best effort, keep last 1, and is matched all the same)
+CLOCK_TOPIC = '/clock'
+CLOCK_QOS = _qos(OBSERVER_HISTORY)
 
 
 class LayoutError(ValueError):
@@ -263,6 +269,37 @@ def command_serializer() -> Serialized:
 def float64_serializer() -> Serialized:
     """std_msgs/Float64 as bytes: ``s(value)``."""
     return Serialized(_CDR_LE, 1, Float64)
+
+
+class ClockBytes:
+    """rosgraph_msgs/Clock as CDR bytes for simulated time k Ts, exact in integer ns."""
+
+    def __init__(self, period: float):
+        from rclpy.serialization import deserialize_message
+
+        self.period_ns = int(round(period * 1e9))
+        self._pack = struct.Struct('<iI').pack
+        got = deserialize_message(self(3, ), Clock).clock
+        if (got.sec, got.nanosec) != divmod(3 * self.period_ns, 1_000_000_000):
+            raise LayoutError('rosgraph_msgs/Clock: unexpected serialization')
+
+    def __call__(self, k: int) -> bytes:
+        return _CDR_LE + self._pack(*divmod(k * self.period_ns, 1_000_000_000))
+
+
+def clock_ns(data: bytes) -> int:
+    """Time [ns] of a serialized rosgraph_msgs/Clock (the recorder's raw subscription)."""
+    sec, nsec = struct.unpack_from('<iI', data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def steady_timer(node, period: float, callback):
+    """A timer on the steady clock. ``create_timer`` ticks on the node's clock, which
+    under use_sim_time is the simulated one: a lockstep run that holds (or has not
+    published /clock yet) would stop diagnostics and graph polling, which are about the
+    process, not the simulation."""
+    from rclpy.clock import Clock as RosClock, ClockType
+    return node.create_timer(period, callback, clock=RosClock(clock_type=ClockType.STEADY_TIME))
 
 
 def drain(nodes, timeout: float = 5.0) -> bool:

@@ -40,7 +40,7 @@ from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_PUBLISHER_QOS, LO
                                          OBSERVED_QOS, SETPOINT_QOS, LayoutError,
                                          command_msg, command_serializer, command_values,
                                          diag_name, drain, feedback_from_state,
-                                         float64_serializer, node_time)
+                                         float64_serializer, node_time, steady_timer)
 from pmsm_control.nodes.ros_params import declare
 
 #: loop-only settings: a change needs no new law
@@ -88,7 +88,7 @@ class SpeedController(Node):
         self._watchdog = threading.Thread(target=self._watch_state, name='state-watchdog',
                                           daemon=True)
         self._watchdog.start()
-        self.create_timer(1.0, self._publish_diagnostics)
+        steady_timer(self, 1.0, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f'controller {config.loop.controller}, Ts {config.loop.control_period:g} s, '
