@@ -117,27 +117,40 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, trans
     # every loop topic is in the log, each sample once (the publishers' history lets
     # the recorder lag, ros_msgs.py); the 60 s count at 1 kHz is bench_mcap.py's
     assert counts.get('/speed_ref', 0) >= 2
-    n = doc['motor_sim']['periods']
+    n, resent = doc['motor_sim']['periods'], doc['motor_sim']['resends']
     for topic in ('/drive/state', '/drive/command', '/speed', '/d1_hat'):
-        assert n - 5 <= counts.get(topic, 0) <= n + 5, (topic, counts.get(topic), n)
+        # a sample motor_sim sent again (no answer within its resend timeout: a loaded
+        # machine) is published again with the same seq, and may be answered again
+        assert n - 5 <= counts.get(topic, 0) <= n + resent + 5, (topic, counts.get(topic), n)
     assert counts.get('/motor_sim/true_state', 0) > 0
-    # The log is on the simulated time: motor_sim publishes /clock at t = k Ts and the
-    # nodes and the recorder run with use_sim_time, so sample k of /drive/state is
-    # logged at k Ts (or the next tick, when that overtook it on its way), however long
-    # the wall clock took; and `analyze` computes the offline simulator's metrics from
-    # the log times alone, without --sample-period.
-    from pmsm_control.logs.series import read_log
-    st = read_log(out / 'log').series['/drive/state']
+    # The log is on the simulated time: motor_sim publishes /clock at t = k Ts; the
+    # recorder (use_sim_time) records it, every tick k Ts once and in order (read back
+    # by the independent mcap reader), and stamps each message with the /clock received
+    # last before it, so every log time lies in the run's simulated time, not near the
+    # wall clock's epoch. They are receive times (docs/mcap.md: a stalled reader shifts
+    # them), so `analyze` takes the drive's samples by seq, with Ts read from /clock:
+    # it needs no --sample-period.
+    from mcap.reader import make_reader
+    ticks, log_times = [], []
+    for f in sorted(bags):
+        with open(f, 'rb') as fh:
+            for _sch, ch, m in make_reader(fh).iter_messages():
+                log_times.append(m.log_time)
+                if ch.topic == '/clock':
+                    ticks.append(int.from_bytes(m.data[4:8], 'little', signed=True)
+                                 * 10**9 + int.from_bytes(m.data[8:12], 'little'))
     ts_ns = 1_000_000
-    dev = st.t_ns - st.t_ns[0] - (st.values[:, 0] - st.values[0, 0]) * ts_ns
-    assert st.t_ns[0] <= ts_ns and np.percentile(np.abs(dev), 99) <= ts_ns, dev
-    assert np.max(np.abs(dev)) <= 5 * ts_ns, np.max(np.abs(dev))
+    assert ticks and ticks[0] <= 5 * ts_ns, ticks[:3]
+    assert ticks == list(range(ticks[0], (n + 1) * ts_ns, ts_ns)), ticks[-3:]
+    assert 0 <= min(log_times) and max(log_times) <= (n + 1) * ts_ns, max(log_times)
     r = subprocess.run([str(executable('analyze')), str(out / 'log'),
                         '--json', str(tmp_path / 'analyze.json')], env=ros_env,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-3000:]
     logged = json.loads((tmp_path / 'analyze.json').read_text())['logs'][0]
     assert logged['status'] == 'ok', logged['reason']
+    assert logged['time_base'] == {'kind': 'sample_clock', 'sample_period': 0.001,
+                                   'from': '/clock'}
     m_log = logged['metrics']
     for key in METRIC_KEYS:
         a, b = m_log[key], m_off[key]

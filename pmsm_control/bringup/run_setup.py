@@ -18,9 +18,9 @@ NODES = ('motor_sim', 'drive_bridge', 'speed_controller')
 TRANSPORTS = ('inproc', 'remote')
 VIRTUAL_CHANNEL = 'closed_loop'      # python-can virtual bus inside the drive_stack process
 REALTIME_SWITCH_INTERVAL = 0.0005    # s, drive_stack's GIL switch interval in real time
-# relative: the recorder resolves them in its namespace (the axis's)
+# relative: the recorder resolves them in its namespace (the axis's); /clock is absolute
 RECORDED = ['speed_ref', 'load_torque', 'drive/state', 'drive/command', 'speed', 'iq',
-            'id', 'd1_hat', '/diagnostics', 'motor_sim/true_state']
+            'id', 'd1_hat', '/diagnostics', 'motor_sim/true_state', '/clock']
 DEFAULT_SCENARIO = 'load_step_600'
 
 

@@ -14,17 +14,20 @@ the omega of ``/drive/state``), times are log (receive) times:
 - the trace starts at the first ``/speed_ref`` message (the commanded setpoint is
   unknown before it); ``load_torque`` is 0 before its first message, so publish the
   initial load before the setpoint for a run that starts loaded;
-- a lockstep log of closed_loop is on the simulated time (motor_sim's /clock, the
-  recorder with use_sim_time): its log times are the run's time as they are;
-- ``--sample-period TS``: use the drive's sample clock instead of log times, for a
-  lockstep log recorded on the wall clock (older runs, a recorder without
-  use_sim_time): such a run advances simulated time by TS per answered sample,
-  however long the wall clock took, so its log times are not its time. Sample k of ``/drive/state`` is at (seq_k - seq_0) TS, and the speed
-  is that sample's omega (by seq, not by log time: a recorder behind a lockstep loop
-  does not keep log times in order across topics), i_d and i_q that sample's
-  currents, u_d and u_q the command answering it (by its seq); every other message is put
-  between the two samples around its log time (so a setpoint published
-  while the simulator holds before sample k acts from sample k, as offline).
+- the drive's sample clock instead of log times: sample k of ``/drive/state`` is at
+  (seq_k - seq_0) TS, and the speed is that sample's omega (by seq, not by log time:
+  a recorder behind a lockstep loop does not keep log times in order across topics),
+  i_d and i_q that sample's currents, u_d and u_q the command answering it (by its
+  seq); every other message is put between the two samples around its log time (so
+  a setpoint published while the simulator holds before sample k acts from sample
+  k, as offline). A lockstep run advances simulated time by TS per answered sample,
+  however long the wall clock took. Used
+  - by itself on a log of the simulated time: one that holds motor_sim's lockstep
+    ``/clock`` (closed_loop records it), whose values advance in equal steps, one
+    per sample; TS is that step (``sim_sample_period``). Such a log's times are the
+    simulated time of each message's publication (docs/mcap.md);
+  - with ``--sample-period TS`` on a lockstep log recorded on the wall clock (older
+    runs, a recorder without /clock), or to override the step read from /clock.
 - metrics: ``pmsm_control.experiments.metrics.compute_metrics`` (the one metrics
   module, events found from the signals), so a log and a simulation of the same
   scenario are compared with the same definitions; and ``ripple_metrics`` (steady
@@ -59,8 +62,9 @@ from pmsm_control.units import RPM_PER_RAD_S
 
 # The nodes' names are relative; a log of nodes in the root namespace has them so:
 STATE_TOPIC, COMMAND_TOPIC = '/' + STATE_TOPIC, '/' + COMMAND_TOPIC
+CLOCK_TOPIC = '/clock'   # absolute by convention, in every namespace
 NEEDED = ('/speed', '/speed_ref', '/load_torque', '/iq', '/id', '/d1_hat', STATE_TOPIC,
-          COMMAND_TOPIC)
+          COMMAND_TOPIC, CLOCK_TOPIC)
 
 
 def _zoh(t_ns: np.ndarray, values: np.ndarray, base_ns: np.ndarray, before=np.nan):
@@ -123,6 +127,28 @@ def sample_clock(log: Log, sample_period: float):
     remap.state_column = state_column
     remap.by_seq = by_seq
     return remap
+
+
+def sim_sample_period(log: Log) -> float | None:
+    """TS [s] of a log of lockstep simulated time, else None.
+
+    motor_sim publishes /clock once per sample, t = k Ts: the recorded values (the
+    message contents, not their log times) then advance in one equal step. A clock
+    that advances unevenly (``replay --clock``: the played log time, 40 times a wall
+    second) is no sample clock; nor is one without the drive's samples in the log.
+    """
+    s = log.series.get(CLOCK_TOPIC)
+    if s is None or s.count < 3 or STATE_TOPIC not in log.series:
+        return None
+    try:
+        t = np.array([v.clock.sec * 1_000_000_000 + v.clock.nanosec for v in s.values],
+                     dtype=np.int64)
+    except AttributeError:
+        return None
+    steps = np.diff(np.unique(t))
+    if len(steps) < 2 or steps[0] <= 0 or not np.all(steps == steps[0]):
+        return None
+    return int(steps[0]) * 1e-9
 
 
 def trace_from_log(log: Log, sample_period: float | None = None) -> dict[str, np.ndarray]:
@@ -211,10 +237,18 @@ def analyze_log(path: str, sample_period: float | None = None, limits=None,
     from pmsm_control.model.params import DriveLimits
 
     ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
-    log = read_log(path, topics=[ns + t for t in NEEDED])
+    log = read_log(path, topics=[t if t == CLOCK_TOPIC else ns + t for t in NEEDED])
     if ns:         # the axis's names as the root namespace's
         log.series = {t[len(ns):] if t.startswith(ns + '/') else t: s
                       for t, s in log.series.items()}
+    if sample_period is not None:
+        time_base = {'kind': 'sample_clock', 'sample_period': sample_period,
+                     'from': '--sample-period'}
+    elif (sample_period := sim_sample_period(log)) is not None:
+        time_base = {'kind': 'sample_clock', 'sample_period': sample_period,
+                     'from': CLOCK_TOPIC}
+    else:
+        time_base = {'kind': 'log_time'}
     trace = trace_from_log(log, sample_period)
     try:
         metrics = compute_metrics(trace['t'], trace['speed_ref'], trace['speed'],
@@ -226,6 +260,7 @@ def analyze_log(path: str, sample_period: float | None = None, limits=None,
         raise ConfigError(str(path), f'cannot compute the metrics ({exc})') from None
     return {'path': str(path), 'trace': trace, 'metrics': metrics, 'ripple': ripple,
             'status': status, 'counts': log.counts, 'duration_s': float(trace['t'][-1]),
+            'time_base': time_base,
             'warnings': log.warnings, 'files': log.files}
 
 
@@ -241,6 +276,12 @@ def _names(paths: list[str]) -> list[str]:
     return names
 
 
+def _time_base_label(tb: dict) -> str:
+    if tb['kind'] == 'log_time':
+        return 'log times'
+    return f"seq x {tb['sample_period']:g} s ({tb['from']})"
+
+
 def format_table(names: list[str], results: list[dict]) -> str:
     from pmsm_control.experiments.metrics import METRIC_KEYS, RIPPLE_KEYS
     from pmsm_control.experiments.report import fmt_value
@@ -254,6 +295,7 @@ def format_table(names: list[str], results: list[dict]) -> str:
                             for r in results]])
     rows.append(['duration_s', *[f"{r['duration_s']:.3f}" for r in results]])
     rows.append(['speed_samples', *[str(len(r['trace']['t'])) for r in results]])
+    rows.append(['time_base', *[_time_base_label(r['time_base']) for r in results]])
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = ['  '.join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in
                        enumerate(zip(row, widths))) for row in rows]
@@ -327,7 +369,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="the axis's namespace in the log (closed_loop --axes: /axis0, ...); "
                         'default: the root namespace')
     p.add_argument('--sample-period', type=float, metavar='TS',
-                   help="time base = the drive's sample counter x TS [s] (lockstep logs)")
+                   help="time base = the drive's sample counter x TS [s] (lockstep logs "
+                        "on the wall clock; a log with motor_sim's /clock: by itself)")
     p.add_argument('--motor', type=Path, metavar='FILE',
                    help='motor file whose limits (i_max, i_trip, V_dc) the run status uses '
                         '(default: the package config/motor.yaml)')
@@ -381,7 +424,7 @@ def main(argv=None) -> int:
                          **r['status'].as_dict(), 'metrics': r['metrics'],
                          'ripple': r['ripple'],
                          'counts': r['counts'], 'duration_s': r['duration_s'],
-                         'warnings': r['warnings']}
+                         'time_base': r['time_base'], 'warnings': r['warnings']}
                         for n, r in zip(names, results)],
                'settings': {'limits': {'V_dc': limits.V_dc, 'i_max': limits.i_max,
                                        'i_trip': limits.i_trip}, 'status_options': options}}

@@ -134,6 +134,7 @@ def _make_node():
             self.get_logger().info(f'recording {self.topics} into {self.writer.bag_dir}/')
 
         def _discover(self) -> None:
+            from pmsm_control.nodes.ros_msgs import CLOCK_TOPIC, clock_ns
             for topic in self.topics:
                 if topic in self.subs:
                     continue
@@ -163,13 +164,22 @@ def _make_node():
                 self.queue.append(info)   # declared (in write_pending) before its messages
                 append, clock = self.queue.append, self.now
 
-                # One-argument callback: rclpy's EventsExecutor cannot pass message info
-                # (SystemError in 7.1.6), so the log time is taken here, as rosbag2 takes
-                # node->now() in its callback (system time, or the simulated time:
-                # _log_clock); publish time = log time. The callback only appends
-                # (deque.append is atomic): 1 kHz x 9 topics leaves no CPU to spare.
-                def on_message(data, topic=topic):
-                    append((topic, clock(), data))
+                # Wall clock: a one-argument callback (rclpy's EventsExecutor cannot
+                # pass message info, SystemError in 7.1.6), the log time taken here, as
+                # rosbag2 takes node->now() in its callback; publish time = log time.
+                # The callback only appends (deque.append is atomic): 1 kHz x 9 topics
+                # leaves no CPU to spare. Simulated time: the reception time, turned
+                # into simulated time when written (logs/sim_time.py).
+                if self.sim is None:
+                    def on_message(data, topic=topic):
+                        append((topic, clock(), data))
+                elif topic == CLOCK_TOPIC:      # recorded, and a second source of time
+                    def on_message(data, info, topic=topic, tick=self.sim.clock):
+                        tick(info['source_timestamp'], clock_ns(data))
+                        append((topic, info['source_timestamp'], data))
+                else:
+                    def on_message(data, info, topic=topic):
+                        append((topic, info['source_timestamp'], data))
                 self.subs[topic] = self.create_subscription(
                     cls, topic, on_message, self._qos(reliable, durable), raw=True)
                 self.get_logger().info(f'{topic}: recording {types[0]} '
@@ -178,37 +188,50 @@ def _make_node():
                 self.timer.cancel()   # every topic found: stop polling the graph
 
         def _log_clock(self):
-            """The node's clock as log time [ns]: the system clock, or with use_sim_time
-            the simulated time of /clock, as rosbag2 stamps. rclpy's time source keeps only
-            the newest /clock (keep last 1, best effort): a recorder behind a lockstep
-            loop would stamp its whole backlog with the newest time. So the recorder takes
-            every /clock message itself (reliable, as deep as its other subscriptions), in
-            the same executor and the same arrival order as the messages it stamps."""
+            """The node's clock as log time [ns]: the system clock; or with use_sim_time
+            None, and ``self.sim`` maps reception times to the simulated time of /clock
+            (logs/sim_time.py), as rosbag2 stamps. rclpy's time source keeps only the
+            newest /clock (keep last 1, best effort): the recorder takes every /clock
+            message itself (reliable, as deep as its other subscriptions), with the
+            time DDS received it."""
+            self.sim = None
+            self.clock_drained_ns = 0    # when take_all last found no /clock to take
             if not self.get_parameter('use_sim_time').value:
                 return time.time_ns
             from rosgraph_msgs.msg import Clock
 
+            from pmsm_control.logs.sim_time import SimTimeStamps
             from pmsm_control.nodes.ros_msgs import CLOCK_TOPIC, clock_ns
-            self._sim_ns = 0           # before the first /clock: time 0, as rosbag2
+            self.sim = sim = SimTimeStamps()
 
-            def on_clock(data):
-                self._sim_ns = clock_ns(data)
+            def on_clock(data, info):
+                sim.clock(info['source_timestamp'], clock_ns(data))
             self._clock_sub = self.create_subscription(
                 Clock, CLOCK_TOPIC, on_clock, self._qos(True, False), raw=True)
-            return lambda: self._sim_ns
+            return None
 
-        def write_pending(self) -> None:
-            """Write what the callbacks queued; close a chunk every chunk_interval."""
+        def write_pending(self, final: bool = False) -> None:
+            """Write what the callbacks queued; close a chunk every chunk_interval.
+            Simulated time: in the order taken, up to the first message whose time is
+            not known yet (``SimTimeStamps.resolve``); ``final``: everything."""
             w, q = self.writer, self.queue
             seq = self._seq
+            sim, drained = self.sim, self.clock_drained_ns
             try:
                 while q:
-                    item = q.popleft()
+                    item = q[0]
                     if type(item) is tuple:
+                        t = item[1]
+                        if sim is not None:
+                            t = sim.resolve(t, drained, final)
+                            if t is None:
+                                break
+                        q.popleft()
                         n = seq[item[0]] = seq.get(item[0], 0) + 1
-                        w.write(item[0], item[1], item[2], item[1], n)
+                        w.write(item[0], t, item[2], t, n)
                         self.received += 1
                     else:
+                        q.popleft()
                         w.add_topic(item)
                 now = time.monotonic()
                 if now >= self._next_flush:
@@ -216,6 +239,29 @@ def _make_node():
                     self._next_flush = now + self.chunk_interval
             except Exception as exc:  # noqa: BLE001 - e.g. disk full: stop, say why
                 self.error = f'writing {w.bag_dir} failed: {exc}'
+
+        def take_all(self, limit: int = 256) -> int:
+            """Simulated time: take up to ``limit`` messages from each subscription
+            (with their message info) and run its callback; the number taken. The
+            order does not matter: each message is stamped by its reception time."""
+            n = 0
+            for sub in [self._clock_sub, *self.subs.values()]:
+                if sub is None:
+                    continue
+                try:
+                    with sub.handle:
+                        take, cls = sub.handle.take_message, sub.msg_type
+                        for _ in range(limit):
+                            got = take(cls, True)
+                            if got is None:
+                                if sub is self._clock_sub:   # every /clock received so far
+                                    self.clock_drained_ns = time.time_ns()
+                                break
+                            sub.callback(*got)
+                            n += 1
+                except Exception:  # noqa: BLE001 - destroyed at shutdown: nothing to take
+                    continue
+            return n
 
         @property
         def taken(self) -> int:
@@ -230,7 +276,7 @@ def _make_node():
                         self.destroy_subscription(sub)
                     except Exception:  # noqa: BLE001 - context already shut down
                         pass
-            self.write_pending()
+            self.write_pending(final=True)
             if self.error is not None:
                 self.get_logger().error(self.error)
                 return
@@ -265,18 +311,30 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.try_shutdown()
         return EXIT_BAD_INPUT
     try:
+        if node.sim is not None:
+            # the message info (reception times) of simulated-time recording: only
+            # the wait-set executor passes it (rclpy 7.1.6)
+            raise ImportError
         from rclpy.experimental import EventsExecutor
         executor = EventsExecutor()
     except ImportError:
-        executor = rclpy.executors.SingleThreadedExecutor()
+        from rclpy.executors import SingleThreadedExecutor
+        executor = SingleThreadedExecutor()
     executor.add_node(node)
     # The executor runs on the main thread in short slices so that the Python signal
     # handlers above run within 0.1 s (EventsExecutor is the faster of rclpy's
     # executors; it does not run timers when spun from a second thread).
+    spin = executor.spin_once
+    if node.sim is not None:
+        def spin(timeout_sec):
+            # the wait-set executor takes one message per spin, too slow for 10 kHz:
+            # take what DDS holds straight from the subscriptions, then spin (graph
+            # polling, and a wait for the next message when nothing was there)
+            executor.spin_once(timeout_sec=0.0 if node.take_all() else timeout_sec)
     try:
         next_write = 0.0
         while not stop.is_set() and node.error is None and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
+            spin(timeout_sec=0.05)
             # Write in batches (every 20 ms or 512 messages): spin_once returns after
             # each event, and a call per message would cost more than the write.
             if len(node.queue) >= 512 or time.monotonic() >= next_write:
@@ -289,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
             last = node.taken
             end = time.monotonic() + 0.1
             while time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.02)
+                spin(timeout_sec=0.02)
                 node.write_pending()
     except (ExternalShutdownException, KeyboardInterrupt):
         pass   # the context was shut down (node shutdown): finish all the same
