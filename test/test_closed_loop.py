@@ -125,11 +125,10 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, trans
     assert counts.get('/motor_sim/true_state', 0) > 0
     # The log is on the simulated time: motor_sim publishes /clock at t = k Ts; the
     # recorder (use_sim_time) records it, every tick k Ts once and in order (read back
-    # by the independent mcap reader), and stamps each message with the /clock received
+    # by the independent mcap reader), and stamps each message with the /clock published
     # last before it, so every log time lies in the run's simulated time, not near the
-    # wall clock's epoch. They are receive times (docs/mcap.md: a stalled reader shifts
-    # them), so `analyze` takes the drive's samples by seq, with Ts read from /clock:
-    # it needs no --sample-period.
+    # wall clock's epoch. `analyze` takes the drive's samples by seq, with Ts read
+    # from /clock: it needs no --sample-period.
     from mcap.reader import make_reader
     ticks, log_times = [], []
     for f in sorted(bags):
@@ -143,6 +142,11 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, trans
     assert ticks and ticks[0] <= 5 * ts_ns, ticks[:3]
     assert ticks == list(range(ticks[0], (n + 1) * ts_ns, ts_ns)), ticks[-3:]
     assert 0 <= min(log_times) and max(log_times) <= (n + 1) * ts_ns, max(log_times)
+    # stamped by the publication order (logs/sim_time.py): sample k at k Ts
+    from pmsm_control.logs.series import read_log
+    st = read_log(out / 'log').series['/drive/state']
+    dev = st.t_ns - st.values[:, 0] * ts_ns
+    assert np.percentile(np.abs(dev), 99) <= ts_ns and np.max(np.abs(dev)) <= 5 * ts_ns, dev
     r = subprocess.run([str(executable('analyze')), str(out / 'log'),
                         '--json', str(tmp_path / 'analyze.json')], env=ros_env,
                        capture_output=True, text=True, timeout=120)
