@@ -10,6 +10,8 @@ from __future__ import annotations
 import csv
 import signal
 
+import numpy as np
+
 from conftest import wait_for
 from mcap_helpers import F64_HASH, f64
 
