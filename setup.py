@@ -26,6 +26,7 @@ setup(
           for d in sorted(p.rstrip('/') for p in glob('config/gains/*/'))],
         ('share/' + PACKAGE + '/config/motors', glob('config/motors/*.yaml')),
         ('share/' + PACKAGE + '/config/drives', glob('config/drives/*.yaml')),
+        ('share/' + PACKAGE + '/foxglove', glob('foxglove/*.json')),   # layouts (README)
     ],
     install_requires=['setuptools'],
     zip_safe=True,

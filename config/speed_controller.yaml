@@ -10,6 +10,7 @@ speed_controller:
     speed_limit: 125.0  # [rad/s] largest |setpoint|; larger ones are clamped
     transfer_tau: 0.02  # [s] decay time of the bumpless-transfer offset (0: none)
     delay_compensation: false  # predict the state one period ahead (control/delay.py): true for a drive that applies each command from the next period (real inverter); false for lockstep/offline timing
+    joint_name: motor  # the rotor's name in /joint_states (sensor_msgs/JointState: unwrapped mechanical angle, speed, estimated torque; control/joint_state.py)
     motor:
       R_s: 0.92  # stator phase resistance [Ohm]
       L_d: 0.003325  # d-axis inductance [H]

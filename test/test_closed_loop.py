@@ -118,7 +118,7 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, trans
     # the recorder lag, ros_msgs.py); the 60 s count at 1 kHz is bench_mcap.py's
     assert counts.get('/speed_ref', 0) >= 2
     n, resent = doc['motor_sim']['periods'], doc['motor_sim']['resends']
-    for topic in ('/drive/state', '/drive/command', '/speed', '/d1_hat'):
+    for topic in ('/drive/state', '/drive/command', '/speed', '/d1_hat', '/joint_states'):
         # a sample motor_sim sent again (no answer within its resend timeout: a loaded
         # machine) is published again with the same seq, and may be answered again
         assert n - 5 <= counts.get(topic, 0) <= n + resent + 5, (topic, counts.get(topic), n)

@@ -13,12 +13,14 @@ import math
 import os
 import time
 
+import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from conftest import Proc
@@ -67,6 +69,8 @@ class Drive:
         self.commands = []
         self.node.create_subscription(Float64MultiArray, '/drive/command',
                                       lambda m: self.commands.append(unpack_command(m)), LOOP_QOS)
+        self.joints = []
+        self.node.create_subscription(JointState, '/joint_states', self.joints.append, 1000)
         self.diag = {}
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.params = AsyncParameterClient(self.node, 'speed_controller')
@@ -223,6 +227,43 @@ def test_tracks_the_setpoint_in_lockstep_and_ignores_bad_setpoints(controller, d
     assert float(diag['loop_time_total_p50_us']) > 0
     out = controller.output()
     assert 'rejected (not finite)' in out and 'clamped' in out
+
+
+def test_joint_states_name_the_rotor_unwrapped_angle_speed_and_torque(controller, drive):
+    """/joint_states, one per answered sample: the drive's theta in [0, 2 pi) unwrapped
+    (its steps add up to the integral of the speed, over several turns), omega, and
+    the torque of eq. (3) from the sample's currents and the node's motor model."""
+    drive.fresh_start()
+    drive.set_ref(60.0)
+    drive.wait_diag(lambda d: d['setpoint'] == '60', 'setpoint taken')
+    drive.executor.spin_once(timeout_sec=0.1)
+    n0, sent = len(drive.joints), []
+    for _ in range(300):                          # 0.3 s: up to 60 rad/s, 2 turns and more
+        p = drive.plant
+        sent.append((drive.seq, p.theta, p.omega, p.i_d, p.i_q))
+        drive.exchange()
+    drive.spin_until(lambda: len(drive.joints) >= n0 + 300, 10.0, 'a joint state per sample')
+    joints = drive.joints[-300:]
+    assert [list(j.name) for j in joints] == [['motor']] * 300
+    assert [j.velocity[0] for j in joints] == [s[2] for s in sent]
+    phi, n_p = DEFAULTS['motor__Phi'], 4                      # L_d = L_q: no reluctance term
+    assert all(math.isclose(j.effort[0], n_p * phi * s[4], rel_tol=1e-12, abs_tol=1e-12)
+               for j, s in zip(joints, sent))
+    pos = np.array([j.position[0] for j in joints])
+    theta = np.array([s[1] for s in sent])
+    assert theta.max() < 2 * math.pi and pos[-1] - pos[0] > 2 * math.pi   # wrapped; unwrapped
+    turns = (pos - theta) / (2 * math.pi)                   # the drive's angle, whole turns on
+    assert np.allclose(turns, np.round(turns), atol=1e-9), turns
+    omega = np.array([s[2] for s in sent])
+    integral = np.sum(0.5 * (omega[1:] + omega[:-1]) * TS)
+    assert abs((pos[-1] - pos[0]) - integral) < 0.01, (pos[-1] - pos[0], integral)
+    assert all(j.header.stamp.sec > 0 for j in joints)       # the node's (system) clock
+    # the joint's name is a live parameter (a namespaced axis names its joint)
+    assert drive.set(joint_name='axis0')[0].successful
+    drive.exchange()
+    drive.spin_until(lambda: list(drive.joints[-1].name) == ['axis0'], 10.0, 'the new name')
+    assert not drive.set(joint_name=' ')[0].successful       # no name: refused, with reason
+    assert drive.set(joint_name='motor')[0].successful
 
 
 def test_stale_state_gives_zero_command_enable_0_and_recovers(controller, drive):

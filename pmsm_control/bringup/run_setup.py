@@ -20,7 +20,7 @@ VIRTUAL_CHANNEL = 'closed_loop'      # python-can virtual bus inside the drive_s
 REALTIME_SWITCH_INTERVAL = 0.0005    # s, drive_stack's GIL switch interval in real time
 # relative: the recorder resolves them in its namespace (the axis's); /clock is absolute
 RECORDED = ['speed_ref', 'load_torque', 'drive/state', 'drive/command', 'speed', 'iq',
-            'id', 'd1_hat', '/diagnostics', 'motor_sim/true_state', '/clock']
+            'id', 'd1_hat', '/diagnostics', 'motor_sim/true_state', '/clock', 'joint_states']
 DEFAULT_SCENARIO = 'load_step_600'
 
 

@@ -51,6 +51,7 @@ class LoopSettings:
     speed_limit: float = field(default=125.0, metadata=_range(0.0, 1.0e4))  # [rad/s] largest |setpoint|; larger ones are clamped
     transfer_tau: float = field(default=0.02, metadata=_range(0.0, 10.0))  # [s] decay time of the bumpless-transfer offset (0: none)
     delay_compensation: bool = False  # predict the state one period ahead (control/delay.py): true for a drive that applies each command from the next period (real inverter); false for lockstep/offline timing
+    joint_name: str = 'motor'  # the rotor's name in /joint_states (sensor_msgs/JointState: unwrapped mechanical angle, speed, estimated torque; control/joint_state.py)
 
     def validate(self, prefix: str = '') -> None:
         """Checks of each field and between them; keys have no prefix (top-level names)."""
@@ -63,6 +64,8 @@ class LoopSettings:
         check_number('state_timeout', self.state_timeout, minimum=0.0, strict=True)
         check_number('speed_limit', self.speed_limit, minimum=0.0)
         check_number('transfer_tau', self.transfer_tau, minimum=0.0)
+        if not self.joint_name.strip():
+            raise ConfigError('joint_name', 'must name the joint (not empty)')
         if self.state_timeout < 2.0 * self.control_period:
             raise ConfigError('state_timeout', f'must be >= 2 control periods '
                               f'({2 * self.control_period:g} s), got {self.state_timeout:g}')

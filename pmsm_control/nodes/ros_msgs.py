@@ -287,6 +287,48 @@ class ClockBytes:
         return _CDR_LE + self._pack(*divmod(k * self.period_ns, 1_000_000_000))
 
 
+class JointStateBytes:
+    """sensor_msgs/JointState of one joint as CDR bytes (speed_controller's
+    /joint_states, control/joint_state.py): ``j(stamp_ns, position, velocity, effort)``.
+    Checked once against rclpy's deserializer."""
+
+    def __init__(self, name: str, frame_id: str = ''):
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import JointState
+
+        body = bytearray(8)                                   # header.stamp
+
+        def text(value: str) -> None:
+            body.extend(bytes(-len(body) % 4))
+            raw = value.encode() + b'\0'
+            body.extend(struct.pack('<I', len(raw)) + raw)
+        text(frame_id)                                        # header.frame_id
+        body.extend(bytes(-len(body) % 4) + struct.pack('<I', 1))
+        text(name)                                            # name: [name]
+        self._at = []
+        for _ in range(3):                                    # position, velocity, effort
+            body.extend(bytes(-len(body) % 4) + struct.pack('<I', 1))
+            body.extend(bytes(-len(body) % 8))
+            self._at.append(4 + len(body))
+            body.extend(bytes(8))
+        self._template = _CDR_LE + bytes(body)
+        got = deserialize_message(self(3_000_000_007, 1.0, 2.0, 3.0), JointState)
+        if (got.header.stamp.sec, got.header.stamp.nanosec, list(got.name), got.header.frame_id,
+                list(got.position), list(got.velocity), list(got.effort)) != \
+                (3, 7, [name], frame_id, [1.0], [2.0], [3.0]):
+            raise LayoutError('sensor_msgs/JointState: unexpected serialization')
+
+    def __call__(self, stamp_ns: int, position: float, velocity: float,
+                 effort: float) -> bytes:
+        b = bytearray(self._template)
+        struct.pack_into('<iI', b, 4, *divmod(int(stamp_ns), 1_000_000_000))
+        p, v, e = self._at
+        struct.pack_into('<d', b, p, position)
+        struct.pack_into('<d', b, v, velocity)
+        struct.pack_into('<d', b, e, effort)
+        return bytes(b)
+
+
 def clock_ns(data: bytes) -> int:
     """Time [ns] of a serialized rosgraph_msgs/Clock (the recorder's raw subscription)."""
     sec, nsec = struct.unpack_from('<iI', data, 4)

@@ -6,7 +6,10 @@ one /drive/command out, in the subscription callback itself (no timer in the loo
 path: the drive's sample clock is the loop clock, DESIGN.md "Timing of one sample").
 Parameters are generated from the dataclasses (control/speed_controller_params.py).
 Inside drive_stack the bridge calls the loop directly (``connect_direct``): no
-message on the loop path, the topics only for observers. See docs/speed_controller.md.
+message on the loop path, the topics only for observers. For observers that read
+standard messages (Foxglove, PlotJuggler) it also publishes sensor_msgs/JointState on
+joint_states: the rotor's unwrapped angle, speed and estimated torque
+(control/joint_state.py). See docs/speed_controller.md.
 
     ros2 run pmsm_control speed_controller --ros-args --params-file config/speed_controller.yaml
 """
@@ -26,10 +29,12 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError
 from pmsm_control.control.base import Measurement, Reference
+from pmsm_control.control.joint_state import JointPosition, electromagnetic_torque
 from pmsm_control.control.loop_timing import TimeStats
 from pmsm_control.control.registry import CONTROLLERS
 from pmsm_control.control.speed_controller_params import build_config, parameter_specs
@@ -37,20 +42,23 @@ from pmsm_control.control.speed_loop import SpeedLoop
 from pmsm_control.drive_interface import (COMMAND_TOPIC, STATE_TOPIC, DriveCommand,
                                           DriveFeedback, fault_names)
 from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_PUBLISHER_QOS, LOOP_QOS,
-                                         OBSERVED_QOS, SETPOINT_QOS, LayoutError,
-                                         command_msg, command_serializer, command_values,
-                                         diag_name, drain, feedback_from_state,
+                                         OBSERVED_QOS, SETPOINT_QOS, JointStateBytes,
+                                         LayoutError, command_msg, command_serializer,
+                                         command_values, diag_name, drain, feedback_from_state,
                                          float64_serializer, node_time, steady_timer)
 from pmsm_control.nodes.ros_params import declare
 
 #: loop-only settings: a change needs no new law
-_LOOP_ONLY = frozenset({'state_timeout', 'speed_limit'})
+_LOOP_ONLY = frozenset({'state_timeout', 'speed_limit', 'joint_name'})
 THROTTLE_S = 1.0     # throttled warnings: at most one per second per kind
 OPERATOR_TOPICS = ('speed', 'iq', 'id', 'd1_hat')     # relative: in the node's namespace
+#: the rotor as a joint (control/joint_state.py); relative, as joint_state_broadcaster's
+JOINT_STATES_TOPIC = 'joint_states'
 
 
 class SpeedController(Node):
-    """Subscribes /speed_ref, /drive/state; publishes /drive/command and operator topics."""
+    """Subscribes /speed_ref, /drive/state; publishes /drive/command, operator topics and
+    joint_states."""
 
     def __init__(self, warm_up: bool = True, **node_kwargs):
         """``warm_up=False`` skips compiling the laws not in use (embedding, tests)."""
@@ -67,10 +75,13 @@ class SpeedController(Node):
                                               LOOP_PUBLISHER_QOS)
         self.op_pub = [self.create_publisher(Float64, name, OBSERVED_QOS)
                        for name in OPERATOR_TOPICS]
+        self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, OBSERVED_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         # Observers get serialized messages (no Python message per sample).
         self._command_bytes = command_serializer()
         self._float64_bytes = float64_serializer()
+        self._joint_bytes = JointStateBytes(config.loop.joint_name)
+        self._joint = JointPosition(config.loop.control_period)
         self._clock = self.get_clock()
         # Under composition (nodes/drive_stack.py) the drive's samples arrive on the
         # bridge's CAN thread while this node's executor runs the other callbacks: one
@@ -189,7 +200,8 @@ class SpeedController(Node):
 
     def _sample(self, fb: DriveFeedback, t0: int) -> None:
         with self._loop_lock:
-            cmd = self.loop.update(fb, node_time(self._clock))
+            now = node_time(self._clock)
+            cmd = self.loop.update(fb, now)
             if cmd is None:
                 return
             self._write_command(cmd)
@@ -200,6 +212,9 @@ class SpeedController(Node):
             pubs[1].publish(f64(fb.i_q))
             pubs[2].publish(f64(fb.i_d))
             pubs[3].publish(f64(self.loop.d1_hat))
+            self.joint_pub.publish(self._joint_bytes(
+                round(now * 1e9), self._joint.update(fb.seq, fb.theta, fb.omega), fb.omega,
+                electromagnetic_torque(self.loop.config.motor, fb.i_d, fb.i_q)))
 
     def _write_command(self, cmd: DriveCommand) -> None:
         """To the drive: the bridge first where composed; /drive/command either way."""
@@ -266,8 +281,12 @@ class SpeedController(Node):
             self.get_logger().warning(f'parameter change rejected: {exc}')
             return SetParametersResult(successful=False, reason=str(exc))
         self._values = values
+        joint_bytes = JointStateBytes(config.loop.joint_name) if 'joint_name' in changed \
+            else None
         with self._loop_lock:
             self.loop.reconfigure(config, law)    # a new law: taken over at the next sample
+            if joint_bytes is not None:
+                self._joint_bytes = joint_bytes
             self.loop.count['param_changes_applied'] += 1
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{n}={values[n]!r}' for n in sorted(changed)))
