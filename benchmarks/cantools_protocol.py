@@ -56,11 +56,12 @@ class CantoolsProtocol(P.DriveProtocol):
                                 'omega': self._value(n, 'omega', omega, clamp),
                                 'theta': raw * self.theta_lsb})
 
-    def encode_current(self, counter, i_d, i_q, *, clamp=True):
+    def encode_current(self, counter, i_d, i_q, applied=0, *, clamp=True):
         n = 'DriveFeedbackCurrent'
         return self._encode(n, {'counter': self._counter(n, counter),
                                 'i_d': self._value(n, 'i_d', i_d, clamp),
-                                'i_q': self._value(n, 'i_q', i_q, clamp)})
+                                'i_q': self._value(n, 'i_q', i_q, clamp),
+                                'applied': self._counter(n, applied)})
 
     def encode_status(self, counter, state, faults, u_dc, *, clamp=True):
         n = 'DriveStatus'
@@ -86,7 +87,7 @@ class CantoolsProtocol(P.DriveProtocol):
         if arbitration_id == self.motion_id:
             return P.Motion(v['counter'], v['omega'], v['theta'])
         if arbitration_id == self.current_id:
-            return P.Current(v['counter'], v['i_d'], v['i_q'])
+            return P.Current(v['counter'], v['i_d'], v['i_q'], v['applied'])
         faults = 0
         for i, name in enumerate(FAULT_NAMES):
             faults |= int(v[f'fault_{name}']) << i

@@ -23,6 +23,8 @@ motor_sim:
     watchdog_timeout: 0.02  # [s] ENABLED with no valid command this long -> FAULT (longer than the bridge's command_timeout) (read-only)
     i_trip: 15.0  # [A] |i_dq| above this -> overcurrent FAULT; keep it equal to the motor file's limits.i_trip (read-only)
     apply_at: next_pwm  # when a command acts: next_pwm (first PWM update after it arrives) or next_period (start of the next control period: exactly one period of delay, a synchronous drive) (read-only)
+    latch_miss: 0.0  # probability per period that the update at the period's start misses the enabling commands due then (they act one period later unless superseded; the period repeats the held command); 0: never (read-only)
+    latch_miss_seed: 0  # seed of the latch misses (the same seed misses the same periods) (read-only)
     plant:
       R_s_scale: 1.0  # factor on the true plant's R_s
       L_d_scale: 1.0  # factor on the true plant's L_d

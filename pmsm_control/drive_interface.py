@@ -27,6 +27,10 @@ inverter sample, a consistent snapshot:
     i_q    q-axis current [A]
     u_dc   DC-link voltage [V]
     status status word: DriveState in bits 0-3, Fault bits in bits 4-11
+    applied seq of the state sample answered by the command the plant ran on over the
+           period that ended at this sample (the inverter's report, DriveFeedbackCurrent
+           ``applied``, mapped back by the bridge); -1: none known (gates off, a disable
+           frame, no report, or a command the bridge did not send)
 
 Command (speed_controller -> drive_bridge, topic ``/drive/command``):
     seq     seq of the state sample this command answers
@@ -102,6 +106,7 @@ class DriveFeedback(NamedTuple):
     u_dc: float         # DC-link voltage [V]
     state: DriveState | None   # None: the status word named no state
     faults: Fault
+    applied: int = -1   # seq answered by the command applied over [t_{k-1}, t_k); -1: unknown
 
 
 class DriveCommand(NamedTuple):
@@ -114,7 +119,7 @@ class DriveCommand(NamedTuple):
     enable: bool        # run the power stage
 
 
-STATE_FIELDS = ('seq', 'stamp', 'omega', 'theta', 'i_d', 'i_q', 'u_dc', 'status')
+STATE_FIELDS = ('seq', 'stamp', 'omega', 'theta', 'i_d', 'i_q', 'u_dc', 'status', 'applied')
 COMMAND_FIELDS = ('seq', 'stamp', 'u_d', 'u_q', 'enable')
 
 STATE_LABEL = ','.join(STATE_FIELDS)

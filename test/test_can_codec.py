@@ -144,7 +144,8 @@ def test_edge_values_of_our_frames():
         'DriveFeedbackMotion': [(0, -838.8608, 0.0), (255, 838.8607, 65535 * proto.theta_lsb),
                                 (1, -0.00005, 65534.5 * proto.theta_lsb),
                                 (2, 0.00015, 0.5 * proto.theta_lsb)],
-        'DriveFeedbackCurrent': [(0, -32.768, 32.767), (9, -0.0005, 0.0005), (9, -0.0015, 0.0025)],
+        'DriveFeedbackCurrent': [(0, -32.768, 32.767, 0), (9, -0.0005, 0.0005, 255),
+                                 (9, -0.0015, 0.0025, 8)],
         'DriveStatus': [(0, 0, *[0] * 8, 0.0), (255, 15, *[1] * 8, 655.35),
                         (7, 2, 1, 0, 1, 0, 1, 0, 1, 0, 0.005)],
     }
@@ -255,8 +256,8 @@ def test_drive_protocol_encodes_as_with_cantools():
         assert proto.encode_motion(k, omega, theta) == (0x120, legacy_encode(
             'DriveFeedbackMotion', dict(counter=k, omega=omega, theta=raw * lsb), True))
         i = [rng.uniform(-40, 40), rng.uniform(-32.768, 32.767)]
-        assert proto.encode_current(k, *i) == (0x121, legacy_encode(
-            'DriveFeedbackCurrent', dict(counter=k, i_d=i[0], i_q=i[1]), True))
+        assert proto.encode_current(k, *i, a) == (0x121, legacy_encode(
+            'DriveFeedbackCurrent', dict(counter=k, i_d=i[0], i_q=i[1], applied=a), True))
         st, faults, u_dc = rng.randrange(3), rng.randrange(256), rng.uniform(-10, 700)
         values = dict(counter=k, state=st, u_dc=u_dc,
                       **{f'fault_{f}': faults >> j & 1 for j, f in enumerate(FAULT_NAMES)})
@@ -286,9 +287,9 @@ def test_drive_protocol_decodes_as_with_cantools():
                 want = tuple(v[n] for n in cls._fields)
             assert all(same(g, w) for g, w in zip(got, want)), (got, want)
     # Other byte containers, as cantools took them (bytes(data)).
-    _, data = proto.encode_current(3, 1.5, -2.25)
+    _, data = proto.encode_current(3, 1.5, -2.25, 2)
     for form in (memoryview(data), list(data)):
-        assert proto.decode(0x121, form) == (3, 1.5, -2.25)
+        assert proto.decode(0x121, form) == (3, 1.5, -2.25, 2)
 
 
 def test_drive_protocol_errors_name_the_signal():

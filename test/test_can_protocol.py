@@ -18,7 +18,7 @@ proto = P.DriveProtocol()
 def test_ids_lengths_and_cycle_times_come_from_the_dbc():
     assert (proto.command_id, proto.motion_id, proto.current_id, proto.status_id) == \
         (0x110, 0x120, 0x121, 0x130)
-    assert [proto.length(i) for i in (0x110, 0x120, 0x121, 0x130)] == [7, 6, 5, 5]
+    assert [proto.length(i) for i in (0x110, 0x120, 0x121, 0x130)] == [7, 6, 6, 5]
     assert proto.cycle_time(0x110) == pytest.approx(1e-3)
     assert proto.cycle_time(0x130) == pytest.approx(10e-3)
 
@@ -180,13 +180,13 @@ def test_counter_tracker_resends_keep_seq_and_congruence():
 def test_assembler_pairs_halves_of_one_sample_only():
     a = SampleAssembler()
     m = [P.Motion(k, float(k), 0.1 * k) for k in range(5)]
-    c = [P.Current(k, -1.0 * k, float(k)) for k in range(5)]
+    c = [P.Current(k, -1.0 * k, float(k), (k - 2) % 256) for k in range(5)]
     assert a.add(m[0]) is None
-    assert a.add(c[0]) == P.Sample(0, 0.0, 0.0, -0.0, 0.0)
+    assert a.add(c[0]) == P.Sample(0, 0.0, 0.0, -0.0, 0.0, 254)
     assert a.add(c[1]) is None and a.add(m[1]).counter == 1     # either order
     # Current of sample 2 lost: motion 2 is dropped when sample 3 starts.
     assert a.add(m[2]) is None and a.add(m[3]) is None
-    assert a.add(c[3]) == P.Sample(3, 3.0, 0.1 * 3, -3.0, 3.0)
+    assert a.add(c[3]) == P.Sample(3, 3.0, 0.1 * 3, -3.0, 3.0, 1)
     assert a.unpaired == 1
     # A late (older) half does not destroy the newer pending one.
     assert a.add(m[4]) is None and a.add(c[2]) is None and a.add(c[4]).counter == 4
@@ -199,9 +199,10 @@ def test_bus_load_at_the_default_rates():
     assert [frame_bits(n, worst_case=False) for n in (5, 6, 7, 8)] == [87, 95, 103, 111]
     assert frame_bits(8, extended=True) == 160
     worst = proto.bus_load(1e6)
-    assert worst == pytest.approx((125 + 115 + 105) * 1e3 / 1e6 + 105 * 100 / 1e6)
+    # command DLC 7, both feedback frames DLC 6 (Current carries ``applied``), status 5
+    assert worst == pytest.approx((125 + 115 + 115) * 1e3 / 1e6 + 105 * 100 / 1e6)
     assert proto.bus_load(1e6, worst_case=False) == pytest.approx(
-        (103 + 95 + 87) * 1e-3 + 87e-4)
+        (103 + 95 + 95) * 1e-3 + 87e-4)
     with pytest.raises(ValueError, match='DLC'):
         frame_bits(9)
 

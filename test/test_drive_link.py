@@ -108,8 +108,16 @@ def test_samples_commands_and_their_checks(setup):
     assert 'not finite' in link.command(1, math.nan, 0.0, True)
     assert link.command(1, 400.0, 0.0, True) is None          # clamped, counted
     assert link.counters['commands_saturated'] == 1
-    got = [c for c in commands(inv) if c.enable]
+    sent = commands(inv)
+    got = [c for c in sent if c.enable]
     assert [(c.answers, c.u_d, c.u_q) for c in got] == [(0, 1.0, 2.0), (1, 327.67, 0.0)]
+    # the inverter's applied report maps back to the seq its command answered; a disable
+    # frame, a counter never sent and one that cannot have acted yet map to none (-1)
+    assert link.applied_seq(got[0].counter, 2) == 0 and link.applied_seq(got[1].counter, 2) == 1
+    off = [c.counter for c in sent if not c.enable]
+    assert off and link.applied_seq(off[0], 2) == -1
+    assert link.applied_seq(200, 2) == -1 and link.applied_seq(got[1].counter, 1) == -1
+    assert link.applied_seq(got[0].counter, 2 + 128) == -1      # another counter epoch
     assert link.latency_percentiles() is not None
 
 

@@ -27,6 +27,7 @@ class Controller:
         self.bus = open_bus('remote', url)
         self.counter = 0
         self.status = None
+        self.applied = None      # the last sample's applied command counter
 
     def next_sample(self, timeout=10.0, after=None):
         """(counter, omega, theta, i_d, i_q) of the next complete sample.
@@ -48,6 +49,7 @@ class Controller:
             elif isinstance(f, Current) and motion and motion.counter == f.counter:
                 if f.counter == after:
                     continue
+                self.applied = f.applied
                 return f.counter, motion.omega, motion.theta, f.i_d, f.i_q
         pytest.fail('no feedback sample from motor_sim')
 
@@ -94,6 +96,9 @@ def test_lockstep_advances_one_period_per_answer_and_resends(rig):
     for _ in range(20):
         ctrl.command(seen[-1], 0.0, 5.0)
         seen.append(ctrl.next_sample(after=seen[-1])[0])
+        # lockstep, next_pwm: the answer to sample k holds over [t_k, t_k+1), and sample
+        # k+1 reports that command's own counter as the one applied
+        assert ctrl.applied == (ctrl.counter - 1) % 256
     assert seen == list(range(21)), seen      # exactly one period per answer
     assert ctrl.status.state == ENABLED
     # no answer: the same sample comes again after the resend timeout

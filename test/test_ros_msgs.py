@@ -33,12 +33,12 @@ def test_wrong_label_is_rejected_naming_both_layouts():
 
 def test_missing_layout_and_wrong_length_are_rejected():
     msg = Float64MultiArray()
-    msg.data = [0.0] * 8
+    msg.data = [0.0] * 9
     with pytest.raises(LayoutError, match='no layout'):
         unpack_state(msg)
-    msg.layout.dim = [MultiArrayDimension(label=STATE_LABEL, size=7, stride=7)]
-    msg.data = [0.0] * 7
-    with pytest.raises(LayoutError, match='7 values, expected 8'):
+    msg.layout.dim = [MultiArrayDimension(label=STATE_LABEL, size=8, stride=8)]
+    msg.data = [0.0] * 8
+    with pytest.raises(LayoutError, match='8 values, expected 9'):
         unpack_state(msg)
     with pytest.raises(LayoutError, match='expected 5'):
         pack_command((1.0, 2.0))
@@ -67,9 +67,14 @@ def test_reused_message_is_refilled_and_checked():
 def test_typed_feedback_and_command_round_trip_through_the_messages():
     from pmsm_control.drive_interface import DriveCommand, DriveFeedback, DriveState, Fault
     fb = DriveFeedback(2**40, 1.5, -62.8, 3.1, 0.1, -2.5, 311.0, DriveState.FAULT,
-                       Fault.OVERCURRENT | Fault.COMMAND_TIMEOUT)
+                       Fault.OVERCURRENT | Fault.COMMAND_TIMEOUT, 2**40 - 2)
     back = ros_msgs.feedback_from_state(ros_msgs.state_msg(fb))
     assert back == fb and type(back.seq) is int and back.state is DriveState.FAULT
+    assert type(back.applied) is int and back.applied == 2**40 - 2
+    # the applied command is optional: none known (-1), also from a non-integer value
+    assert ros_msgs.feedback_from_state(ros_msgs.state_msg(fb._replace(applied=-1))).applied == -1
+    bad = pack_state(StateValues(3, 0, 0, 0, 0, 0, 0, 1, math.nan))
+    assert ros_msgs.feedback_from_state(bad).applied == -1
     cmd = DriveCommand(7, 0.25, -1.0, math.pi, True)
     assert ros_msgs.command_from_msg(ros_msgs.command_msg(cmd)) == cmd
     assert ros_msgs.command_msg(cmd._replace(enable=False)).data[4] == 0.0

@@ -124,6 +124,9 @@ class DriveLink:
         self._bus: can.BusABC | None = None
         self._tx_lock = threading.Lock()
         self._tx_counter = 0
+        # command counter -> seq of the sample that frame answered (-1: a disable frame
+        # or never sent): the inverter's ``applied`` counter, mapped back
+        self._tx_answers = [-1] * COUNTER_MODULO
         self._tx_failed: str | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -202,13 +205,18 @@ class DriveLink:
         self._notify()
 
     # ---- transmission ---------------------------------------------------------------
-    def _send(self, encode: Callable[[int], tuple[int, bytes]]) -> bool:
+    def _send(self, encode: Callable[[int], tuple[int, bytes]], answers_seq: int = -1) -> bool:
+        """One command frame with the next counter; ``answers_seq``: the sample seq it
+        answers where it is an enabling command (-1: a disable frame), kept by counter
+        so that the inverter's ``applied`` report maps back to it (``applied_seq``)."""
         with self._tx_lock:
             bus = self._bus
             if bus is None:
                 self.counters['tx_dropped_bus_down'] += 1
                 return False
             msg = canbus.to_message(encode(self._tx_counter))
+            # before the send: the inverter may report the frame before send() returns
+            self._tx_answers[self._tx_counter] = answers_seq
             try:
                 bus.send(msg, timeout=0.01)
             except Exception as exc:  # noqa: BLE001 - any backend failure means: bus down
@@ -333,7 +341,7 @@ class DriveLink:
                 # The one check of the voltage: the codec refuses NaN/inf (and clamps
                 # a finite value to the DBC's range, counted below).
                 sent = self._send(lambda k: self.proto.encode_command(
-                    k, answers, u_d, u_q, enable, clamp=True))
+                    k, answers, u_d, u_q, enable, clamp=True), k if enable else -1)
             except SignalRangeError as exc:
                 reason = str(exc)
             else:
@@ -391,6 +399,16 @@ class DriveLink:
         if self._rx[seq % _RING][0] != seq:
             return f'seq {seq} is too old (more than {_RING} samples)'
         return None
+
+    def applied_seq(self, counter: int, seq: int) -> int:
+        """The seq answered by the command frame with ``counter`` that the inverter
+        reports applied at sample ``seq``; -1 if none: a disable frame, a counter this
+        link never sent, or one that cannot have acted then (not older than ``seq``, or
+        more than half the counter range behind it: another epoch of the counter)."""
+        a = self._tx_answers[counter % COUNTER_MODULO]
+        if a < 0 or not 0 < seq - a < COUNTER_MODULO // 2:
+            return -1
+        return a
 
     # ---- reception ------------------------------------------------------------------
     def _try_open(self) -> bool:

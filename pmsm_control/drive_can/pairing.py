@@ -33,7 +33,7 @@ class SampleAssembler:
         if other is not None and other.counter == frame.counter:
             m, c = (frame, other) if is_motion else (other, frame)
             self._motion = self._current = None
-            return Sample(m.counter, m.omega, m.theta, c.i_d, c.i_q)
+            return Sample(m.counter, m.omega, m.theta, c.i_d, c.i_q, c.applied)
         if other is not None:
             # Halves of two samples: the older one can never be completed.
             self.unpaired += 1

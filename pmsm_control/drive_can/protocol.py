@@ -13,7 +13,7 @@ messages. Units are SI (rad/s, rad, A, V), see docs/can_protocol.md.
 Frames (11-bit IDs, lower ID wins arbitration):
     0x110 DriveCommand          counter, answers, u_d, u_q, enable   (Controller -> Inverter)
     0x120 DriveFeedbackMotion   counter, omega, theta                 (Inverter -> Controller)
-    0x121 DriveFeedbackCurrent  counter, i_d, i_q                     (Inverter -> Controller)
+    0x121 DriveFeedbackCurrent  counter, i_d, i_q, applied            (Inverter -> Controller)
     0x130 DriveStatus           counter, state, fault_*, u_dc         (Inverter -> Controller)
 
 These are the IDs of node 0. Several drives share one bus by their **node ID** n
@@ -26,7 +26,9 @@ arbitration over every feedback frame. The layouts stay the DBC's; only the ID m
 
 The measurement of one sample t_k (DESIGN.md, "Timing of one sample") is the pair
 Motion(k) + Current(k) with the same 8-bit counter k mod 256; the command computed
-from it carries ``answers = k mod 256``.
+from it carries ``answers = k mod 256``. Current(k) also carries ``applied``: the
+counter of the DriveCommand the plant ran on over [t_{k-1}, t_k) (the one held for
+most of that period's PWM updates), so the controller knows which command acted.
 """
 from __future__ import annotations
 
@@ -52,7 +54,7 @@ from pmsm_control.drive_interface import COUNTER_MODULO, FAULT_NAMES, DriveState
 _EXPECTED = {
     'DriveCommand': ('counter', 'answers', 'u_d', 'u_q', 'enable'),
     'DriveFeedbackMotion': ('counter', 'omega', 'theta'),
-    'DriveFeedbackCurrent': ('counter', 'i_d', 'i_q'),
+    'DriveFeedbackCurrent': ('counter', 'i_d', 'i_q', 'applied'),
     'DriveStatus': ('counter', 'state', *(f'fault_{n}' for n in FAULT_NAMES), 'u_dc'),
 }
 
@@ -83,6 +85,7 @@ class Current(NamedTuple):
     counter: int
     i_d: float       # A
     i_q: float       # A
+    applied: int     # counter of the DriveCommand applied over the period ending here
 
 
 class Status(NamedTuple):
@@ -100,6 +103,7 @@ class Sample(NamedTuple):
     theta: float
     i_d: float
     i_q: float
+    applied: int     # DriveCommand counter applied over [t_{k-1}, t_k) (Current.applied)
 
 
 Frame = Union[Command, Motion, Current, Status]
@@ -285,11 +289,13 @@ class DriveProtocol:
             self._counter('DriveFeedbackMotion', counter)
         return self.motion_id, self._enc_motion(counter, omega, raw * self.theta_lsb, clamp)
 
-    def encode_current(self, counter: int, i_d: float, i_q: float, *,
+    def encode_current(self, counter: int, i_d: float, i_q: float, applied: int = 0, *,
                        clamp: bool = True) -> tuple[int, bytes]:
         if counter.__class__ is not int or not 0 <= counter < COUNTER_MODULO:
             self._counter('DriveFeedbackCurrent', counter)
-        return self.current_id, self._enc_current(counter, i_d, i_q, clamp)
+        if applied.__class__ is not int or not 0 <= applied < COUNTER_MODULO:
+            self._counter('DriveFeedbackCurrent', applied, 'applied')
+        return self.current_id, self._enc_current(counter, i_d, i_q, applied, clamp)
 
     def encode_status(self, counter: int, state: int, faults: int, u_dc: float, *,
                       clamp: bool = True) -> tuple[int, bytes]:
@@ -305,10 +311,11 @@ class DriveProtocol:
             counter, state, *(faults >> i & 1 for i in range(len(FAULT_NAMES))), u_dc, clamp)
 
     def encode_sample(self, counter: int, omega: float, theta: float, i_d: float,
-                      i_q: float) -> list[tuple[int, bytes]]:
-        """Both feedback frames of one sample, Motion first (the bridge accepts either order)."""
+                      i_q: float, applied: int = 0) -> list[tuple[int, bytes]]:
+        """Both feedback frames of one sample, Motion first (the bridge accepts either
+        order); ``applied``: the counter of the command applied over the period."""
         return [self.encode_motion(counter, omega, theta),
-                self.encode_current(counter, i_d, i_q)]
+                self.encode_current(counter, i_d, i_q, applied)]
 
     # ---- decoding -----------------------------------------------------------------
     def decode(self, arbitration_id: int, data: bytes, *, is_extended_id: bool = False,

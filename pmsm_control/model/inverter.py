@@ -34,6 +34,20 @@ Command timing, ``InverterSettings.apply_at``:
   acts at the next PWM update. A disable still acts at the next PWM update:
   turning the gates off does not wait.
 
+Which command acted (``applied``): every command carries a ``tag`` (motor_sim: the
+DriveCommand's own counter); after each period the inverter reports the tag of the
+command that held for most of its PWM updates (ties: the later one), which the
+next sample's feedback carries, so that the controller knows what the plant ran on
+instead of assuming it (control/delay.py, ``auto``).
+
+Latch misses on purpose (``latch_miss``, ``latch_miss_seed``): with probability
+``latch_miss`` per period, seeded, the update at the period's start misses the
+enabling commands due then (a late write to the PWM shadow register): they are
+carried to the next period's start, where a newer command due at the same update
+supersedes them, and the period runs again on the command it started with (that
+command is applied twice). A disable is never missed. This is the timing fault of a
+real drive whose command sometimes arrives just after its latch.
+
 States: DISABLED (gates off, waiting for enable), ENABLED (gates on), FAULT (gates
 off, latched). Faults: ``overcurrent`` (|i_dq| > i_trip), ``command_timeout`` (no
 valid command for ``watchdog_timeout`` while ENABLED). A latched fault is cleared
@@ -101,6 +115,8 @@ class InverterSettings:
     watchdog_timeout: float = field(default=20.0e-3, metadata=param_range(1.0e-5, 10.0))  # [s] ENABLED with no valid command this long -> FAULT (longer than the bridge's command_timeout)
     i_trip: float = field(default=15.0, metadata=param_range(0.0, 1.0e3))  # [A] |i_dq| above this -> overcurrent FAULT; keep it equal to the motor file's limits.i_trip
     apply_at: str = field(default='next_pwm', metadata={'choices': APPLY_AT})  # when a command acts: next_pwm (first PWM update after it arrives) or next_period (start of the next control period: exactly one period of delay, a synchronous drive)
+    latch_miss: float = field(default=0.0, metadata=param_range(0.0, 1.0))  # probability per period that the update at the period's start misses the enabling commands due then (they act one period later unless superseded; the period repeats the held command); 0: never
+    latch_miss_seed: int = field(default=0, metadata=param_range(0, 2**31 - 1, 1))  # seed of the latch misses (the same seed misses the same periods)
 
     def validate(self, prefix: str = '') -> None:
         check_number(f'{prefix}control_period', self.Ts, minimum=0.0, strict=True)
@@ -108,6 +124,7 @@ class InverterSettings:
         check_number(f'{prefix}watchdog_timeout', self.watchdog_timeout, minimum=0.0,
                      strict=True)
         check_number(f'{prefix}i_trip', self.i_trip, minimum=0.0, strict=True)
+        check_number(f'{prefix}latch_miss', self.latch_miss, minimum=0.0, maximum=1.0)
         if self.apply_at not in APPLY_AT:
             raise ConfigError(f'{prefix}apply_at', f'must be one of {", ".join(APPLY_AT)}, '
                                                    f'got {self.apply_at!r}')
@@ -257,7 +274,12 @@ class Inverter:
         self.u_applied = (0.0, 0.0)       # after the circular limit, last piece (diagnostics)
         self.load_applied = 0.0           # T_L of the last piece [N m] (diagnostics)
         self._acknowledged = False        # a disable seen since the fault latched
-        self._pending: list[tuple[int, float, float, bool]] = []   # (piece, u_d, u_q, enable)
+        # (piece, u_d, u_q, enable, tag): commands waiting for their PWM update
+        self._pending: list[tuple[int, float, float, bool, int]] = []
+        self._tag = 0                     # tag of the command in force
+        self.applied = 0                  # tag of the command that held most of the last period
+        self.latch_misses = 0             # periods whose start update missed (latch_miss)
+        self._miss_rng = np.random.default_rng(settings.latch_miss_seed)
         self._last_command_t = 0.0        # simulated time of the last valid command [s]
         self.commands = 0                 # valid commands taken
         self.trips = 0                    # faults latched
@@ -325,7 +347,7 @@ class Inverter:
 
     # -- the two operations ----------------------------------------------------------
     def command(self, u_d: float, u_q: float, enable: bool, at: float = 0.0,
-                late: bool = False) -> None:
+                late: bool = False, tag: int = 0) -> None:
         """A valid command that arrived ``at`` seconds after t_k (0 in lockstep).
 
         It takes effect at the first PWM update at or after ``at``; one arriving
@@ -335,6 +357,7 @@ class Inverter:
         missed the latch it was meant for): then at the next PWM update, as a late
         write to a PWM shadow register does, so that it acts over most of the period
         the controller computed it for instead of being overtaken by the next answer.
+        ``tag`` names the command in ``applied`` (motor_sim: its frame counter).
         """
         s = self.settings
         if enable and s.apply_at == 'next_period' and not late:
@@ -343,13 +366,13 @@ class Inverter:
             piece = max(0, int(math.ceil(at / s.pwm_period - 1e-9)))
         self._last_command_t = self.t + max(at, 0.0)
         self.commands += 1
-        self._pending.append((piece, float(u_d), float(u_q), bool(enable)))
+        self._pending.append((piece, float(u_d), float(u_q), bool(enable), int(tag)))
 
-    def command_now(self, u_d: float, u_q: float, enable: bool) -> None:
+    def command_now(self, u_d: float, u_q: float, enable: bool, tag: int = 0) -> None:
         """Take a command at once, between periods (a disable while the clock is held)."""
         self.commands += 1
         self._last_command_t = self.t
-        self._take(float(u_d), float(u_q), bool(enable))
+        self._take(float(u_d), float(u_q), bool(enable), int(tag))
 
     def advance(self) -> None:
         """Integrate one control period [t_k, t_k + Ts); then k -> k + 1."""
@@ -361,15 +384,19 @@ class Inverter:
         real = self.pq is not None
         if real:
             self._measure()          # the drive samples at t_k before the period runs
-        self._pending.sort(key=lambda c: c[0])
+        if s.latch_miss > 0.0 and self._miss_rng.random() < s.latch_miss:
+            self._miss_latch(n)
+        self._pending.sort(key=lambda c: c[0])   # stable: a newer command due at once wins
         j = 0
+        held: dict[int, int] = {}                 # tag -> PWM updates it held this period
         while j < n:
             while self._pending and self._pending[0][0] <= j:
-                _, u_d, u_q, enable = self._pending.pop(0)
-                self._take(u_d, u_q, enable)
+                _, u_d, u_q, enable, tag = self._pending.pop(0)
+                self._take(u_d, u_q, enable, tag)
             # one compiled call up to the next command (or the trip, or the period end)
             stop = min(self._pending[0][0], n) if self._pending else n
             self.load_applied = self.load_torque
+            j0, tag = j, self._tag
             if real:
                 j, tripped, u_d, u_q = run_drive_pieces(
                     self.x, self.p, self.q, self.xq, self.pq, self.state == ENABLED,
@@ -380,15 +407,30 @@ class Inverter:
                                                   self.state == ENABLED, self.u[0], self.u[1],
                                                   self.load_torque, s.pwm_period, j, stop,
                                                   s.i_trip)
+            held[tag] = held.pop(tag, 0) + j - j0
             self.u_applied = (u_d, u_q)
             if tripped:
                 self._trip(OVERCURRENT)
+        # the most PWM updates; on a tie the later command (dicts keep insertion order)
+        self.applied = max(reversed(held), key=held.__getitem__) if held else self._tag
         # commands that landed after the last PWM update of this period: next period
-        self._pending = [(j - n, u_d, u_q, e) for j, u_d, u_q, e in self._pending]
+        self._pending = [(j - n, u_d, u_q, e, t) for j, u_d, u_q, e, t in self._pending]
         self.k += 1
         if self.state == ENABLED and \
                 self.t - self._last_command_t > s.watchdog_timeout * (1.0 + 1e-9):
             self._trip(COMMAND_TIMEOUT)
+
+    def _miss_latch(self, n: int) -> None:
+        """This period's start update misses: enabling commands due now move to the next
+        period's start (behind anything newer due there); disables still act."""
+        due = [c for c in self._pending if c[0] <= 0 and c[3]]
+        if not due:
+            return
+        self.latch_misses += 1
+        # first in the list: at the next start a newer command due there is taken after
+        # it (the sort is stable) and supersedes it
+        self._pending = [(n, u_d, u_q, e, t) for _, u_d, u_q, e, t in due] + \
+            [c for c in self._pending if not (c[0] <= 0 and c[3])]
 
     def sample(self) -> InverterSample:
         """The measurement at t_k (what the feedback frames carry): the drive's
@@ -427,7 +469,8 @@ class Inverter:
         self._acknowledged = False
 
     # -- the state machine -------------------------------------------------------------
-    def _take(self, u_d: float, u_q: float, enable: bool) -> None:
+    def _take(self, u_d: float, u_q: float, enable: bool, tag: int = 0) -> None:
+        self._tag = tag
         if not enable:
             if self.state == FAULT:
                 self._acknowledged = True

@@ -59,6 +59,7 @@ class ReceivedCommand(NamedTuple):
     u_q: float          # V
     enable: bool
     arrival: float      # monotonic time of reception [s]
+    counter: int = 0    # the command frame's own counter (the inverter's ``applied`` tag)
 
 
 Send = Callable[[InverterSample], None]
@@ -130,13 +131,13 @@ class LockstepLoop(_Loop):
             cmd = self._receive(remaining) if remaining > 0 else None
             if cmd is not None:
                 if not cmd.enable:            # a disable acts; the answer only for sample k
-                    self.inverter.command(0.0, 0.0, False, at=0.0)
+                    self.inverter.command(0.0, 0.0, False, at=0.0, tag=cmd.counter)
                     if cmd.answers == want:
                         break
                     continue
                 if cmd.answers == want:
                     self._latency(cmd)
-                    self.inverter.command(cmd.u_d, cmd.u_q, True, at=0.0)
+                    self.inverter.command(cmd.u_d, cmd.u_q, True, at=0.0, tag=cmd.counter)
                     break
                 self.stale += 1
                 continue
@@ -186,7 +187,7 @@ class RealtimeLoop(_Loop):
                 # answering an older sample than the one sent at t_k: it missed its latch
                 late = cmd.answers != self.inverter.k % COUNTER_MODULO
                 self.inverter.command(cmd.u_d, cmd.u_q, cmd.enable, at=cmd.arrival - self._t_k,
-                                      late=late)
+                                      late=late, tag=cmd.counter)
         late = self.now() - deadline
         self.lateness.append(late)
         due = 1 + int(late // self.Ts)          # > 1: whole periods slept through

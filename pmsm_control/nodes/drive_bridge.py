@@ -312,7 +312,7 @@ class DriveBridge(LifecycleNode):
             return
         state = st.state if isinstance(st.state, DriveState) else None
         fb = DriveFeedback(seq, node_time(self._clock), s.omega, s.theta, s.i_d, s.i_q,
-                           st.u_dc, state, st.faults)
+                           st.u_dc, state, st.faults, self.link.applied_seq(s.applied, seq))
         if self._direct is not None:
             self._direct(fb)              # the controller answers before anyone else looks
         elif self._intra_state is not None:

@@ -99,6 +99,7 @@ class MotorSim(Node):
         self._counter = CounterTracker()
         self._invalid_event = False
         self._deferred_disable = False
+        self._disable_tag = 0            # counter of the disable frame kept from a hold
         self._last_status: tuple | None = None
         self._last_status_k = -10**9
         self._last_sent_k = -1
@@ -218,7 +219,7 @@ class MotorSim(Node):
             self.count['invalid_frames'] += 1
             self._invalid_event = True           # reported in the next DriveStatus
             return None
-        return ReceivedCommand(cmd.answers, cmd.u_d, cmd.u_q, cmd.enable, arrival)
+        return ReceivedCommand(cmd.answers, cmd.u_d, cmd.u_q, cmd.enable, arrival, cmd.counter)
 
     def _send(self, sample) -> None:
         k8 = sample.k % COUNTER_MODULO
@@ -232,8 +233,10 @@ class MotorSim(Node):
             self._send_status(k8, state, faults)
             self._last_status_k = sample.k
         self._last_sent_k = sample.k
+        # applied: the counter of the command the plant ran on over [t_{k-1}, t_k)
         for frame in self.protocol.encode_sample(k8, sample.omega, sample.theta,
-                                                 sample.i_d, sample.i_q):
+                                                 sample.i_d, sample.i_q,
+                                                 self.inverter.applied % COUNTER_MODULO):
             self._send_frame(frame)
 
     def _send_frame(self, frame) -> None:
@@ -269,6 +272,7 @@ class MotorSim(Node):
             cmd = self._receive(0.02)
             if cmd is None or cmd.enable:
                 continue
+            self._disable_tag = cmd.counter
             if self.mode == 'lockstep':
                 self._deferred_disable = True
             elif self.inverter.state != DriveState.DISABLED:
@@ -278,10 +282,10 @@ class MotorSim(Node):
             # at the update where the next answer acts (that period's start, or the next
             # one's with apply_at next_period), queued first, so that the answer wins
             latch = self.Ts if self.inverter.settings.apply_at == 'next_period' else 0.0
-            self.inverter.command(0.0, 0.0, False, at=latch)
+            self.inverter.command(0.0, 0.0, False, at=latch, tag=self._disable_tag)
 
     def _apply_disable_now(self) -> None:
-        self.inverter.command_now(0.0, 0.0, False)
+        self.inverter.command_now(0.0, 0.0, False, tag=self._disable_tag)
         s = self.inverter.sample()
         self._send_status(s.k % COUNTER_MODULO, s.state, s.faults)
 
@@ -388,6 +392,7 @@ class MotorSim(Node):
                    periods_per_s=loop.periods / wall if wall > 0 else math.nan,  # NaN > 0 is False
                    state=inv.state.name, faults=fault_names(inv.faults), trips=inv.trips,
                    commands=inv.commands, stale_answers=loop.stale,
+                   latch_misses=inv.latch_misses,
                    latency_n=len(loop.latencies),
                    latency_p50_s=float(lat_p50), latency_p99_s=float(lat_p99),
                    latency_max_s=float(np.max(lat)), **self.count,

@@ -85,6 +85,7 @@ class StateValues(NamedTuple):
     i_q: float
     u_dc: float
     status: float
+    applied: float = -1.0
 
 
 class CommandValues(NamedTuple):
@@ -172,16 +173,19 @@ def state_values(fb: DriveFeedback) -> tuple:
     an unknown state is sent as state 15, which names none)."""
     state = 0xF if fb.state is None else fb.state
     return (float(fb.seq), fb.stamp, fb.omega, fb.theta, fb.i_d, fb.i_q, fb.u_dc,
-            float(status_word(state, fb.faults)))
+            float(status_word(state, fb.faults)), float(fb.applied))
 
 
 def feedback_from_state(msg: Float64MultiArray) -> DriveFeedback:
     """DriveFeedback of a /drive/state message; LayoutError if the layout differs or
     seq is not an integer. A non-finite status word is state None, no faults."""
-    seq, stamp, omega, theta, i_d, i_q, u_dc, status = \
+    seq, stamp, omega, theta, i_d, i_q, u_dc, status, applied = \
         _unpack(msg, STATE_LABEL, len(STATE_FIELDS), 'state')
     state, faults = split_status_word(status) if math.isfinite(status) else (None, NO_FAULT)
-    return DriveFeedback(_seq(seq, 'state'), stamp, omega, theta, i_d, i_q, u_dc, state, faults)
+    # applied: an integer seq, else unknown (-1)
+    applied = int(applied) if math.isfinite(applied) and float(applied).is_integer() else -1
+    return DriveFeedback(_seq(seq, 'state'), stamp, omega, theta, i_d, i_q, u_dc, state, faults,
+                         applied)
 
 
 def command_values(cmd: DriveCommand) -> tuple:
