@@ -53,6 +53,7 @@ class ParamSpec(NamedTuple):
     read_only: bool
     range: tuple | None  # (from, to, step) or None
     constraints: str     # human-readable; ParameterDescriptor.additional_constraints
+    dynamic: bool = False  # a string that also takes a bool (ParameterDescriptor.dynamic_typing)
 
 
 def field_comments(cls: type) -> dict[str, str]:
@@ -119,9 +120,12 @@ def _spec(name: str, f: dataclasses.Field, default: Any, comment: str,
         kind, rng = 'string', None
         choices = f.metadata.get('choices')
         constraints = 'one of ' + ', '.join(choices) if choices else ''
+        if f.metadata.get('bool'):       # true/false may also come as a YAML bool
+            constraints += ' (or the bool true/false)'
     else:
         raise RuntimeError(f'{name}: unsupported parameter type {type(default).__name__}')
-    return ParamSpec(name, default, kind, comment, read_only, rng, constraints)
+    return ParamSpec(name, default, kind, comment, read_only, rng, constraints,
+                     bool(f.metadata.get('bool')))
 
 
 def specs(sections: Sections, read_only: frozenset | set | tuple = (),
@@ -167,6 +171,8 @@ def check_value(spec: ParamSpec, value: Any) -> Any:
         value = float(value)
         if not math.isfinite(value):
             raise ConfigError(spec.name, f'must be finite, got {value!r}')
+    elif spec.dynamic and isinstance(value, bool):
+        value = 'true' if value else 'false'
     elif not isinstance(value, str):
         raise ConfigError(spec.name, f'must be a string, got {value!r}')
     if spec.range is not None:
@@ -176,7 +182,7 @@ def check_value(spec: ParamSpec, value: Any) -> Any:
         if spec.type == 'integer' and step > 1 and (value - lo) % step:
             raise ConfigError(spec.name, f'must be {lo} + a multiple of {step}, got {value}')
     if spec.type == 'string' and spec.constraints.startswith('one of ') and \
-            value not in spec.constraints[len('one of '):].split(', '):
+            value not in spec.constraints[len('one of '):].split(' (')[0].split(', '):
         raise ConfigError(spec.name, f'must be {spec.constraints}, got {value!r}')
     return value
 

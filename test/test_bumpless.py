@@ -134,7 +134,8 @@ def test_live_switch_of_delay_compensation_on_a_delayed_drive():
     low); with the predictor the command settles (std ~0.05 V) on the setpoint.
     """
     Ts = 1e-3
-    base = {'control_period': Ts, 'bntsmc.k2': 800.0, 'bntsmc.k4': 900.0}
+    base = {'control_period': Ts, 'bntsmc.k2': 800.0, 'bntsmc.k4': 900.0,
+            'delay_compensation': False}
     c = build_config(base)
     law = BumplessLaw(c.make_controller(), c.make_shaper(), 0.02)
     plant = PMSM()

@@ -292,11 +292,17 @@ def test_stale_state_gives_zero_command_enable_0_and_recovers(controller, drive)
 
 
 def test_delay_compensation_switches_live(controller, drive):
-    """The predictor goes on and off through the bumpless path; a non-bool is refused."""
+    """The predictor goes on, to auto and off through the bumpless path; auto, true and
+    false are taken as strings and as the former bools, anything else is refused."""
     drive.fresh_start()
     assert drive.get('delay_compensation') is False
-    (res,) = drive.set(delay_compensation=1)            # the descriptor's type check
-    assert not res.successful and 'BOOL' in res.reason
+    for bad in (1, 'maybe'):
+        (res,) = drive.set(delay_compensation=bad)
+        assert not res.successful and 'auto, true or false' in res.reason, res.reason
+    assert drive.set(delay_compensation='auto')[0].successful
+    drive.run(2)
+    assert drive.wait_diag(lambda d: d['pending_change'] == 'False',
+                           'auto applied')['delay_compensation'] == 'auto'
     assert drive.set(delay_compensation=True)[0].successful
     drive.run(2)
     diag = drive.wait_diag(lambda d: d['pending_change'] == 'False', 'the change applied')

@@ -67,14 +67,18 @@ def test_docs_table_matches_the_declarations():
         'regenerate: python -m pmsm_control.control.speed_controller_params markdown'
 
 
-def test_delay_compensation_is_a_live_bool_off_by_default_and_reaches_the_law():
+def test_delay_compensation_is_live_auto_by_default_and_takes_the_former_bools():
     spec = {s.name: s for s in parameter_specs()}['delay_compensation']
-    assert (spec.type, spec.default, spec.read_only) == ('bool', False, False)
-    assert 'real inverter' in spec.description
-    assert build_config({}).make_controller().delay_compensation is False
-    config = build_config({'delay_compensation': True})
-    for name in ('pi', 'bc_ndo', 'ntsmc_do', 'bntsmc', 'bntsmc_ftdo'):
-        assert config.make_controller(name).delay_compensation is True
+    assert (spec.type, spec.default, spec.read_only, spec.dynamic) == \
+        ('string', 'auto', False, True)
+    assert 'applied' in spec.description
+    assert build_config({}).make_controller().delay_compensation == 'auto'
+    for value, law_value in ((True, True), ('true', True), (False, False), ('false', False),
+                             ('auto', 'auto')):
+        config = build_config({'delay_compensation': value})
+        for name in ('pi', 'bc_ndo', 'ntsmc_do', 'bntsmc', 'bntsmc_ftdo'):
+            assert config.make_controller(name).delay_compensation is law_value or \
+                config.make_controller(name).delay_compensation == law_value == 'auto'
 
 
 def test_defaults_build_every_controller():
@@ -104,8 +108,8 @@ def test_defaults_build_every_controller():
     ({'limits.i_max': 20.0}, 'limits.i_trip', 'must exceed i_max'),
     ({'motor.n_p': 0}, 'motor.n_p', 'positive integer'),
     ({'speed_limit': -1.0}, 'speed_limit', '>= 0'),
-    ({'delay_compensation': 1}, 'delay_compensation', 'true or false'),
-    ({'delay_compensation': 'yes'}, 'delay_compensation', 'true or false'),
+    ({'delay_compensation': 1}, 'delay_compensation', 'auto, true or false'),
+    ({'delay_compensation': 'yes'}, 'delay_compensation', 'auto, true or false'),
 ])
 def test_bad_values_name_the_parameter(values, key, text):
     with pytest.raises(ConfigError) as err:

@@ -83,6 +83,16 @@ def parse_args(argv):
                         "profile file (default: the scenario's drive:, else ideal)")
     p.add_argument('--drive-seed', type=int, metavar='N',
                    help="seed of the drive's noise (default: the profile's)")
+    p.add_argument('--delay-compensation', choices=('scenario', 'auto', 'true', 'false'),
+                   default='scenario',
+                   help="the controller's predictor: scenario (true where the drive is "
+                        "delayed, else false), auto (from the drive's applied reports), true "
+                        'or false (default: %(default)s)')
+    p.add_argument('--latch-miss', type=float, default=0.0,
+                   help="motor_sim's latch_miss: probability per period that the update at "
+                        "the period's start misses its command (default: %(default)s)")
+    p.add_argument('--latch-miss-seed', type=int, default=0,
+                   help="motor_sim's latch_miss_seed (default: %(default)s)")
     p.add_argument('--out', type=Path, help='output directory (default: out/closed_loop-<time>)')
     p.add_argument('--controller', default='bntsmc_ftdo', help='control law (default: %(default)s)')
     p.add_argument('--gains', help='gains file (default: config/controllers.yaml)')

@@ -108,8 +108,19 @@ class Setup:
         self.motor, self.limits = load_motor_file(self.motor_file)
         self.cls = controller_class(args.controller)
         self.Ts = self.scenario.control_period
+        mode = getattr(args, 'delay_compensation', 'scenario')
+        # the node's value; the offline run gets what it resolves to with no misses
+        self.compensation = ('true' if self.delay else 'false') if mode == 'scenario' else mode
+        self.latch_miss = float(getattr(args, 'latch_miss', 0.0))
+        self.latch_miss_seed = int(getattr(args, 'latch_miss_seed', 0))
+        if not 0.0 <= self.latch_miss <= 1.0:
+            raise ConfigError('--latch-miss', f'must be in [0, 1], got {self.latch_miss:g}')
+        if not 0 <= self.latch_miss_seed < 2**31:
+            raise ConfigError('--latch-miss-seed', f'must be in 0..2^31-1, '
+                                                   f'got {self.latch_miss_seed}')
+        offline = self.compensation == 'true' or (self.compensation == 'auto' and self.delay)
         self.controller = make_controller(args.controller, self.gains, self.motor, self.limits,
-                                          self.Ts, delay_compensation=bool(self.delay))
+                                          self.Ts, delay_compensation=bool(offline))
         shaper = self.gains.get('shaper') or ShaperGains()
         self.shaper_tau = shaper.tau
         self.true_motor = true_motor(self.motor, self.scenario)
@@ -167,7 +178,14 @@ class Setup:
         if self.priority:
             motor_sim['realtime_priority'] = bridge['realtime_priority'] = self.priority
         motor_sim['apply_at'] = 'next_period' if self.delay else 'next_pwm'
+        if self.latch_miss:
+            motor_sim.update({'latch_miss': self.latch_miss,
+                              'latch_miss_seed': self.latch_miss_seed})
         ctrl = dict(self.law_values)    # the law, its Ts, predictor, shaper, motor, limits
+        # the node's predictor setting (auto stays auto; the offline run has what it
+        # resolves to without misses)
+        ctrl['delay_compensation'] = {'true': True, 'false': False}.get(self.compensation,
+                                                                        self.compensation)
         if lock:
             # Wall-clock watchdogs mean nothing while the simulated clock holds (and a
             # command timeout costs a disabled period after it, docs/drive_bridge.md):

@@ -23,7 +23,9 @@ law sees the state predicted for t_{k+1} (where its command will start acting on
 drive that applies commands one period late) instead of the sample at t_k. For
 that the controller keeps ``held``, the command applied over the present period
 (its own last output, or what ``hold`` was told was actually sent), and the last
-d1_hat. Off (the default), ``step`` runs the kernel exactly as before.
+d1_hat. Off, ``step`` runs the kernel exactly as before. ``'auto'`` (the node's
+default) predicts where the drive's reports of the command it applied
+(``report_applied``) say that it is delayed (control/delay.py, "The applied command").
 """
 from __future__ import annotations
 
@@ -36,6 +38,9 @@ from pmsm_control.config_errors import ConfigError
 from pmsm_control.control import delay
 # Measurement is the plant's (model/params.py); the laws read it, they do not define it.
 from pmsm_control.model.params import DriveLimits, Measurement, MotorParams  # noqa: F401
+
+#: delay_compensation's third value: predict where the drive's reports say it is delayed
+AUTO = 'auto'
 
 
 class Reference(NamedTuple):
@@ -63,8 +68,9 @@ class Controller:
 
     Subclasses set ``name``, ``sections``, ``state_size``, ``kernel`` and implement
     ``pack`` (build ``p``) and, where the state is not all zeros at rest,
-    ``initial_state``. ``delay_compensation`` (bool) switches the one-step
-    predictor of control/delay.py on for every law alike.
+    ``initial_state``. ``delay_compensation`` (True, False or ``'auto'``) switches
+    the one-step predictor of control/delay.py on for every law alike (``'auto'``:
+    where the drive's applied reports show one period of delay).
     """
 
     name: ClassVar[str] = ''
@@ -77,10 +83,10 @@ class Controller:
     has_observer: ClassVar[bool] = False
 
     def __init__(self, gains: Mapping[str, Any] | None, motor: MotorParams,
-                 limits: DriveLimits, Ts: float, delay_compensation: bool = False):
-        if not isinstance(delay_compensation, bool):
+                 limits: DriveLimits, Ts: float, delay_compensation: bool | str = False):
+        if not (isinstance(delay_compensation, bool) or delay_compensation == AUTO):
             raise ConfigError('delay_compensation',
-                              f'must be true or false, got {delay_compensation!r}')
+                              f'must be auto, true or false, got {delay_compensation!r}')
         if not (isinstance(Ts, (int, float)) and math.isfinite(Ts) and Ts > 0):
             raise ValueError(f'control period Ts must be > 0, got {Ts!r}')
         gains = dict(gains or {})
@@ -97,6 +103,7 @@ class Controller:
         self.delay_compensation = delay_compensation
         self.pd = delay.pack_predictor(motor, self.Ts)   # the predictor's nominal model
         self.xd = delay.initial_state()                  # and its state
+        self.applied = delay.AppliedDelay()              # auto: the drive's reports
         self.held = Voltage(0.0, 0.0)   # command applied over the present period [V]
         self.d1_prior = math.nan        # d1 the next prediction uses [rad/s^2]
         self.reset()
@@ -135,6 +142,19 @@ class Controller:
             self.held = Voltage(*delay.holding_voltage(m, meas.i_d, meas.i_q, meas.omega))
             self.d1_prior = -m.n_p * m.Phi * meas.i_q / m.J
 
+    @property
+    def predicting(self) -> bool:
+        """The predictor runs at the next step: True, or auto and the drive is delayed."""
+        mode = self.delay_compensation
+        return mode is True or (mode == AUTO and self.applied.delayed)
+
+    def report_applied(self, lag: int | None) -> None:
+        """The drive's report for the period that just ended (before ``step``): lag L =
+        (seq - 1) - applied, None without one. Only ``auto`` uses it, for the delay
+        estimate (control/delay.py, "The applied command")."""
+        if self.delay_compensation == AUTO:
+            self.applied.report(lag)
+
     def step(self, meas: Measurement, ref: Reference) -> Voltage:
         """One control period: measurement and reference in, voltage out.
 
@@ -142,7 +162,7 @@ class Controller:
         ``delay.predict`` gives for t_k + Ts (eqs. 1, 5 of the nominal model, from the
         sample, the command in flight ``held`` and the last d1_hat); otherwise the sample.
         """
-        if self.delay_compensation:
+        if self.predicting:
             h = self.held
             i_d, i_q, omega, w, dw, ddw = delay.predict(
                 self.xd, self.pd, meas.i_d, meas.i_q, meas.omega, ref.w, ref.dw, ref.ddw,
@@ -151,6 +171,8 @@ class Controller:
         else:
             u_d, u_q, self.d1_hat = type(self).kernel(
                 self.x, self.p, meas.i_d, meas.i_q, meas.omega, ref.w, ref.dw, ref.ddw)
+            if self.delay_compensation == AUTO:   # no stale prediction when it resumes
+                self.xd[delay.X_ID] = self.xd[delay.X_IQ] = self.xd[delay.X_W] = math.nan
         self.d1_prior = self.d1_hat
         self.held = u = Voltage(u_d, u_q)
         return u

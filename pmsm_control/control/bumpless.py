@@ -72,6 +72,7 @@ def transfer_state(old: Controller, new: Controller, meas: Measurement) -> None:
         new.reset(meas)
     new.held = old.held
     new.xd[:] = old.xd
+    new.applied.copy_from(old.applied)
     if math.isfinite(old.d1_prior):
         new.d1_prior = old.d1_prior
 
@@ -125,8 +126,10 @@ class BumplessLaw:
         self.shaper.reset(meas.omega)
         self.offset = Voltage(0.0, 0.0)
 
-    def step(self, meas: Measurement, r: float) -> Voltage:
-        """One sample: measurement and (already validated) setpoint r [rad/s] in, voltage out."""
+    def step(self, meas: Measurement, r: float, lag: int | None = None) -> Voltage:
+        """One sample: measurement and (already validated) setpoint r [rad/s] in, voltage
+        out; ``lag``: the drive's applied report (Controller.report_applied), None: none."""
+        self.controller.report_applied(lag)
         if self._pending is not None:
             return self._hand_over(meas, r)
         self.reference = ref = self.shaper.step(r)

@@ -75,6 +75,32 @@ dw + Ts ddw (the shaper's ddw is continuous; the neglected Ts^3/6 x1*''' is belo
 4e-4 rad/s for a 600 r/min step with tau = 30 ms at 1 ms). Without this the
 compensated loop would follow the reference one period late.
 
+The applied command (``delay_compensation: auto``, ``AppliedDelay``): the predictor
+above *assumes* that the command computed from sample k-1 is what the plant runs on
+over [t_k, t_{k+1}). A drive that reports which command it applied (the feedback's
+``applied``: the seq answered by the command that held over the period just
+measured) replaces that assumption by what happened. At sample k the report gives
+the lag L = (k - 1) - applied: 0 for a drive that applies a command in the period
+it answers (no delay: lockstep, a fast drive), 1 for one period of delay, 2 where a
+command missed its latch and the one before it held again (a doubled command).
+``auto``:
+
+- predicts only where the drive is delayed: L >= 1 in more than half of the last
+  ``WINDOW`` reports (a miss adds one period to one report, so 5 % of misses move
+  neither a delayed nor an undelayed drive's majority); with no report yet it does
+  not predict (the former default, ``false``: a drive that never reports runs as
+  before; set ``true`` for one known to apply each command a period late);
+- where it predicts, it is the predictor above, the command in flight the law's
+  last output: after a missed latch the newer command supersedes the late one at
+  the next latch, so L = 2 never means that the next period runs late as well.
+  (Dropping a missed period's prediction error from the learning (P3), so that the
+  miss is not taken for a model error, was measured and is not done: with 5 % of
+  latches missed on the delayed drive it raised the steady speed error RMS from
+  0.066 to 0.076 rad/s, mean of 8 seeds of experiments/lockstep_drive.py; auto is
+  therefore exactly the fixed predictor on a delayed drive, misses or not.)
+
+A delay of more than one period is not predicted (L >= 2 counts as one period).
+
 ``predict`` is a pure scalar njit function: the simulator's compiled loop
 (experiments/simulate.py) and ``Controller.step`` (control/base.py) call the same
 code, so node and simulation predict identically.
@@ -214,3 +240,52 @@ def holding_voltage(motor: MotorParams, i_d: float, i_q: float,
     w_e = motor.n_p * omega
     return (motor.R_s * i_d - w_e * motor.L_q * i_q,
             motor.R_s * i_q + w_e * (motor.L_d * i_d + motor.Phi))
+
+
+#: reports the delay estimate of ``AppliedDelay`` looks back on
+WINDOW = 32
+
+
+class AppliedDelay:
+    """``auto``: is the drive delayed (one period) or not, from the applied reports.
+
+    ``report(lag)`` once per sample with L = (seq - 1) - applied (None: no report);
+    ``delayed``: L >= 1 in more than half of the last ``WINDOW`` reports, False
+    before any. ``misses`` counts reports with L >= 2 (a command applied twice).
+    """
+
+    def __init__(self, window: int = WINDOW):
+        self.window = int(window)
+        self._lags: list[int] = []
+        self._late = 0               # reports in the window with L >= 1
+        self.misses = 0              # reports with L >= 2 (a doubled command)
+        self.reports = 0
+
+    @property
+    def delayed(self) -> bool:
+        n = len(self._lags)
+        return 2 * self._late > n
+
+    def report(self, lag: int | None) -> None:
+        if lag is None or lag < 0:
+            return                   # no report (or one the drive cannot have made)
+        self.reports += 1
+        late = lag >= 1
+        self._lags.append(late)
+        self._late += late
+        if len(self._lags) > self.window:
+            self._late -= self._lags.pop(0)
+        self.misses += lag >= 2
+
+    def copy_from(self, other: 'AppliedDelay') -> None:
+        """Take ``other``'s history (a law hand-over: the drive stays the same)."""
+        self._lags = list(other._lags)
+        self._late = other._late
+        self.misses, self.reports = other.misses, other.reports
+
+
+def offline_compensation(mode: bool | str, computation_delay: int) -> bool:
+    """Whether a simulator with a fixed ``computation_delay`` runs the predictor: the
+    mode itself, or for ``'auto'`` what the drive's reports would show there (every
+    command applied ``computation_delay`` periods late, no misses): delay 1."""
+    return bool(computation_delay) if mode == 'auto' else bool(mode)

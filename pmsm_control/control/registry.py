@@ -103,7 +103,7 @@ def controller_class(name: Any) -> type:
 
 def make_controller(name: str, gains_by_section: Mapping[str, Any] | None,
                     motor: MotorParams, limits: DriveLimits, Ts: float,
-                    delay_compensation: bool = False):
+                    delay_compensation: bool | str = False):
     """Build controller ``name`` with its sections taken from ``gains_by_section``.
 
     ``delay_compensation``: run the one-step predictor (control/delay.py) in front

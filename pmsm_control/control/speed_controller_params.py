@@ -39,6 +39,8 @@ from pmsm_control.model.params import DriveLimits, MotorParams, dataclass_from_m
 from pmsm_control.node_params import ParamSpec, field_comments, flatten  # noqa: F401
 
 _range = node_params.param_range
+#: delay_compensation's values; a YAML/ROS bool true/false is taken as 'true'/'false'
+DELAY_MODES = ('auto', 'true', 'false')
 
 
 @dataclass(frozen=True)
@@ -50,7 +52,7 @@ class LoopSettings:
     state_timeout: float = field(default=0.02, metadata=_range(1.0e-4, 10.0))  # [s] no state this long -> zero command, enable=0
     speed_limit: float = field(default=125.0, metadata=_range(0.0, 1.0e4))  # [rad/s] largest |setpoint|; larger ones are clamped
     transfer_tau: float = field(default=0.02, metadata=_range(0.0, 10.0))  # [s] decay time of the bumpless-transfer offset (0: none)
-    delay_compensation: bool = False  # predict the state one period ahead (control/delay.py): true for a drive that applies each command from the next period (real inverter); false for lockstep/offline timing
+    delay_compensation: str = field(default='auto', metadata={'choices': DELAY_MODES, 'bool': True})  # one-step predictor (control/delay.py): auto (where the drive's reports of the command it applied show one period of delay), true (always: a drive that applies each command from the next period), false (never)
     joint_name: str = 'motor'  # the rotor's name in /joint_states (sensor_msgs/JointState: unwrapped mechanical angle, speed, estimated torque; control/joint_state.py)
 
     def validate(self, prefix: str = '') -> None:
@@ -66,6 +68,9 @@ class LoopSettings:
         check_number('transfer_tau', self.transfer_tau, minimum=0.0)
         if not self.joint_name.strip():
             raise ConfigError('joint_name', 'must name the joint (not empty)')
+        if self.delay_compensation not in DELAY_MODES:
+            raise ConfigError('delay_compensation', f'must be auto, true or false, '
+                              f'got {self.delay_compensation!r}')
         if self.state_timeout < 2.0 * self.control_period:
             raise ConfigError('state_timeout', f'must be >= 2 control periods '
                               f'({2 * self.control_period:g} s), got {self.state_timeout:g}')
@@ -130,7 +135,13 @@ class SpeedControllerConfig:
 
         return make_controller(name or self.loop.controller, self.gains, self.motor,
                                self.limits, self.loop.control_period,
-                               self.loop.delay_compensation)
+                               self.compensation)
+
+    @property
+    def compensation(self) -> bool | str:
+        """delay_compensation as the Controller takes it: True, False or 'auto'."""
+        mode = self.loop.delay_compensation
+        return mode if mode == 'auto' else mode == 'true'
 
     def make_shaper(self):
         from pmsm_control.control.shaper import ReferenceShaper
@@ -147,6 +158,8 @@ def build_config(values: Mapping[str, Any]) -> SpeedControllerConfig:
     """
     grouped: dict[str, dict] = {prefix: {} for prefix in _sections()}
     for name, value in values.items():
+        if name == 'delay_compensation':
+            value = _delay_mode(value)
         prefix, _, key = name.rpartition('.')
         if prefix not in grouped:
             raise ConfigError(name, 'unknown parameter')
@@ -158,6 +171,16 @@ def build_config(values: Mapping[str, Any]) -> SpeedControllerConfig:
         shaper=objs.pop('shaper'), gains=objs)
     check_consistency(config)
     return config
+
+
+def _delay_mode(value: Any) -> str:
+    """delay_compensation's value: auto, true or false; the bools of the former bool
+    parameter (a params file's ``true``, ``-p delay_compensation:=false``) as such."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if value not in DELAY_MODES:
+        raise ConfigError('delay_compensation', f'must be auto, true or false, got {value!r}')
+    return value
 
 
 def _from_mapping(cls: type, data: dict, prefix: str):

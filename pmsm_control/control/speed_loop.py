@@ -21,7 +21,10 @@ and writes the returned ``DriveCommand`` to the drive. What the loop decides:
   the power stage starts from rest, not from a voltage of a law about to restart
   (with a real drive's noisy measurement the two differ);
 - setpoint: ``set_setpoint`` rejects NaN/inf and clamps to +/-``speed_limit``;
-- faults: a non-finite measurement is answered with zero voltage, enable off.
+- faults: a non-finite measurement is answered with zero voltage, enable off;
+- applied command: the sample's ``applied`` (which command the drive ran on over the
+  period just measured) goes to the law as the lag L = seq - 1 - applied, which
+  ``delay_compensation: auto`` uses (control/delay.py).
 
 Every event is counted in ``count`` and reported through ``on_event(level, text,
 throttle_key)`` (the node logs it). Not thread-safe by itself: the node serializes
@@ -111,8 +114,11 @@ class SpeedLoop:
             self._need_restart = not enabled
         if not enabled:
             return DriveCommand(seq, stamp, 0.0, 0.0, True)
+        # the drive's report: periods between the sample the applied command answered
+        # and the start of the period just measured (control/delay.py, auto)
+        lag = seq - 1 - fb.applied if fb.applied >= 0 else None
         t0 = time.perf_counter_ns()
-        u = self.law.step(meas, self.setpoint)
+        u = self.law.step(meas, self.setpoint, lag)
         self.step_time.add(time.perf_counter_ns() - t0)
         return DriveCommand(seq, stamp, u.u_d, u.u_q, True)
 

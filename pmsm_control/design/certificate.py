@@ -104,7 +104,7 @@ class ClosedLoopMap:
         self.pp = pack_plant(plant, limits)
         self.plant = plant
         self.delay = int(delay)
-        self.comp = bool(controller.delay_compensation)
+        self.comp = predictor.offline_compensation(controller.delay_compensation, self.delay)
         self.obs = bool(controller.has_observer)
         self.op = op
         self.Ts = controller.Ts

@@ -435,7 +435,7 @@ def simulate_batch(scenario: Scenario, controllers: Controller | Sequence[Contro
           f(scenario.speed_ref.times, float), f(scenario.speed_ref.values, float),
           f(scenario.load_torque.times, float), f(scenario.load_torque.values, float),
           float(Ts), int(n), xd0, pd, int(scenario.computation_delay),
-          int(first.delay_compensation), cols, int(every), out, shared, summary, int(lane),
+          int(delay_mod.offline_compensation(first.delay_compensation, scenario.computation_delay)), cols, int(every), out, shared, summary, int(lane),
           xq0, pq, int(real), int(k0))
     wall = time.perf_counter() - t0
     return BatchResult(scenario, first.name, columns, every, shared[:, 0].copy(),

@@ -50,6 +50,7 @@ import numpy as np
 from pmsm_control._jit import JIT_ENABLED, cache_dir
 from pmsm_control.config_errors import ConfigError
 from pmsm_control.control.base import Controller, Measurement
+from pmsm_control.control.delay import offline_compensation
 from pmsm_control.control.shaper import pack_shaper
 from pmsm_control.experiments.metrics import RunStatus, limit_kwargs, run_status
 from pmsm_control.experiments.scenario import Scenario, true_motor
@@ -308,7 +309,7 @@ def simulate(scenario: Scenario, controller: Controller, motor: MotorParams,
          f(scenario.speed_ref.times, float), f(scenario.speed_ref.values, float),
          f(scenario.load_torque.times, float), f(scenario.load_torque.values, float),
          float(Ts), int(n), out, controller.xd, controller.pd, int(scenario.computation_delay),
-         int(controller.delay_compensation), xq, pq, int(real), int(k0), meas)
+         int(offline_compensation(controller.delay_compensation, scenario.computation_delay)), xq, pq, int(real), int(k0), meas)
     wall = time.perf_counter() - t0
     return RunResult(scenario.name, controller.name, out, motor, plant, limits, wall, profile,
                      meas if real else None)

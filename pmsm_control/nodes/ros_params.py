@@ -30,6 +30,8 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
         d.type = ParameterType.PARAMETER_BOOL
     else:
         d.type = ParameterType.PARAMETER_STRING
+    # a string that also takes a bool (delay_compensation: auto, or true/false as before)
+    d.dynamic_typing = spec.dynamic
     return d
 
 

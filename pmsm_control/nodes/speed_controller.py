@@ -130,7 +130,12 @@ class SpeedController(Node):
         meas = Measurement(0.0, 0.0, 0.0)
         for name in CONTROLLERS:
             try:
-                config.make_controller(name).step(meas, Reference(0.0))
+                law = config.make_controller(name)
+                law.step(meas, Reference(0.0))
+                # and the predictor (control/delay.py), which auto or a live switch of
+                # delay_compensation starts in the middle of a run
+                law.delay_compensation = True
+                law.step(meas, Reference(0.0))
             except (ConfigError, ValueError) as exc:
                 if name == config.loop.controller:
                     raise
