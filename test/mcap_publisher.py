@@ -81,7 +81,7 @@ def main() -> int:
                 counts[topic] += 1
         if '/drive/state' in pubs:
             pubs['/drive/state'].publish(ros_msgs.pack_state((k, k * dt, 1.0, 0.5, 0.0, 0.1,
-                                                              48.0, 0.0)))
+                                                              48.0, 0.0, k - 1)))
             counts['/drive/state'] += 1
         if '/drive/command' in pubs:
             pubs['/drive/command'].publish(ros_msgs.pack_command((k, k * dt, 0.0, 1.0, 1.0)))

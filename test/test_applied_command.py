@@ -50,6 +50,7 @@ def test_a_missed_latch_repeats_the_held_command_and_the_newer_one_wins():
     inv.advance()                                         # misses 1: the power-on command held
     assert inv.applied == 0 and inv.latch_misses == 1
     inv.command(0.0, 3.0, False, tag=3)                   # a disable is never missed
+    assert inv.disable_pending
     inv.advance()
     assert inv.applied == 3 and not inv.gates_on
     # seeded: the same seed misses the same periods

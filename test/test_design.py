@@ -203,7 +203,7 @@ def test_design_writes_gains_params_and_report_for_a_second_motor(tmp_path, pyen
     cfg = build_config(load_params_file(out / 'speed_controller.yaml'))
     assert cfg.motor == motor and cfg.limits == limits
     assert cfg.gains['bntsmc'] == gains['bntsmc'] and cfg.loop.control_period == 1e-3
-    assert cfg.loop.delay_compensation is False
+    assert cfg.loop.delay_compensation == 'false'
 
 
 def test_design_with_delay_sets_the_predictor_in_the_params_file(tmp_path, pyenv):

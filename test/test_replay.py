@@ -39,7 +39,7 @@ def make_log(path, n=500, period_ms=2):
             bag.write('/speed', ns, f64(k))
             bag.write('/iq', ns, f64(-k))
             bag.write('/drive/state', ns, serialize_message(
-                ros_msgs.pack_state((k, k * 1e-3, 1.0, 0.0, 0.0, 0.5, 48.0, 0.0))))
+                ros_msgs.pack_state((k, k * 1e-3, 1.0, 0.0, 0.0, 0.5, 48.0, 0.0, k - 1))))
     return n
 
 

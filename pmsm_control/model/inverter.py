@@ -343,7 +343,7 @@ class Inverter:
     @property
     def disable_pending(self) -> bool:
         """A disable command was received and acts at its PWM update (or period start)."""
-        return any(not enable for *_, enable in self._pending)
+        return any(not enable for _, _, _, enable, _ in self._pending)
 
     # -- the two operations ----------------------------------------------------------
     def command(self, u_d: float, u_q: float, enable: bool, at: float = 0.0,
