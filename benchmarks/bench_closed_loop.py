@@ -161,6 +161,15 @@ def closed_loop(tmp: Path, mode: str, duration: float, name: str, *extra: str) -
     return doc
 
 
+def speed_error(trace: Path, duration: float) -> tuple[float, float]:
+    """(RMS, max) of speed - speed_ref [rad/s] after 2 s, without the 0.5 s after the
+    load step at duration / 2."""
+    data = np.genfromtxt(trace, delimiter=',', names=True)
+    t, e = data['t'], data['speed'] - data['speed_ref']
+    keep = (t > 2.0) & ~((t >= duration / 2) & (t < duration / 2 + 0.5))
+    return float(np.sqrt(np.mean(e[keep] ** 2))), float(np.max(np.abs(e[keep])))
+
+
 def bus_load(stats: dict, proto: DriveProtocol, bitrate: float = 1e6) -> float:
     """Measured load: frames motor_sim sent and received over its running time."""
     wall = stats['wall_s']
@@ -179,6 +188,9 @@ def main() -> int:
     p.add_argument('--skip-realtime', action='store_true')
     p.add_argument('--skip-lockstep', action='store_true')
     p.add_argument('--keep', type=Path, help='keep the runs (reports, logs) in this new directory')
+    p.add_argument('--compare-auto', action='store_true',
+                   help='real time: a second run with delay_compensation auto beside the fixed '
+                        "predictor's: speed error and trips under the misses that remain")
     args = p.parse_args()
     proto = DriveProtocol()
     print(f'load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs')
@@ -213,6 +225,17 @@ def main() -> int:
             print(f"realtime  drive state at the end {s['state']}, faults "
                   f"{','.join(s['faults']) or 'none'}, trips {s['trips']}")
             print(f'realtime  measured bus load: {100 * bus_load(s, proto):.1f} %')
+            if args.compare_auto:
+                for label, doc in (('fixed predictor (true)', rt),
+                                   ('auto', closed_loop(tmp, 'realtime', args.duration,
+                                                        'bench_realtime_auto',
+                                                        '--delay-compensation', 'auto'))):
+                    e = speed_error(Path(doc['files']['trace']), args.duration)
+                    m = doc['motor_sim']
+                    print(f"realtime  {label}: missed {m['missed']}, speed error RMS "
+                          f"{e[0]:.4f} rad/s, worst {e[1]:.3f} rad/s (after the first 2 s, "
+                          f"load step excluded), trips {m['trips']}, status "
+                          f"{doc['status']['closed_loop']['status'] if isinstance(doc.get('status'), dict) and 'closed_loop' in doc['status'] else doc.get('status')}")
         if not args.skip_lockstep:
             rates = {}
             # lockstep's default wiring is unpinned (--cpu auto pins in real time only)

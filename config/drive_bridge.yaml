@@ -9,6 +9,7 @@ drive_bridge:
     node_id: 0  # the drive's CAN node ID (one per axis on a bus): every frame ID is the DBC's + 2 x node_id (docs/can_protocol.md)
     node_id_check: 0.1  # [s] configure listens this long for another controller's DriveCommand on this node ID and refuses to start if it hears one; 0: no check
     diagnostics_period: 1.0  # [s] between /diagnostics reports (and on every change)
+    publish_observed: true  # publish /drive/state where the controller takes the samples directly (drive_stack); false: not published there (recorders see no drive samples; the loop is the same). Standalone it is the loop and always published
     interface: socketcan  # python-can interface: socketcan, virtual, remote, ...
     channel: vcan0  # can0/vcan0 (socketcan), ws://127.0.0.1:PORT/ (remote)
     bitrate: 1000000  # [bit/s] (socketcan: set by `ip link`, only checked here)

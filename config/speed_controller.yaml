@@ -9,6 +9,7 @@ speed_controller:
     state_timeout: 0.02  # [s] no state this long -> zero command, enable=0
     speed_limit: 125.0  # [rad/s] largest |setpoint|; larger ones are clamped
     transfer_tau: 0.02  # [s] decay time of the bumpless-transfer offset (0: none)
+    publish_observed: true  # publish /speed, /iq, /id, /d1_hat per sample and, composed with the bridge (drive_stack), /drive/command for observers; false: not published (recorders see none of them; the loop is the same)
     delay_compensation: auto  # one-step predictor (control/delay.py): auto (where the drive's reports of the command it applied show one period of delay), true (always: a drive that applies each command from the next period), false (never)
     joint_name: motor  # the rotor's name in /joint_states (sensor_msgs/JointState: unwrapped mechanical angle, speed, estimated torque; control/joint_state.py)
     motor:

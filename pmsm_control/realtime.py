@@ -45,6 +45,42 @@ def set_thread_priority(priority: int) -> str | None:
     return None
 
 
+def floor_python_threads(priority: int) -> tuple[int, str | None]:
+    """SCHED_FIFO ``priority`` for every Python thread of this process still under
+    normal scheduling (the executor's main thread, the watchdogs); (threads set,
+    None) or (0, the reason it was not possible). 0: nothing.
+
+    Why: in one interpreter a SCHED_FIFO loop thread that wakes for its deadline must
+    get the GIL. If a normal thread of the same process holds it and the machine's
+    other processes preempt that thread, the loop thread waits until the scheduler
+    gives the holder its CPU back: a few ms on a loaded machine, whatever the loop
+    thread's own priority. At a FIFO priority above every normal process (and below
+    the loop threads) a GIL holder cannot be preempted by them. Threads started
+    later inherit the policy of the thread that starts them.
+    """
+    if priority == 0:
+        return 0, None
+    import threading
+    n = 0
+    for t in threading.enumerate():
+        tid = t.native_id
+        if tid is None:
+            continue
+        try:
+            if os.sched_getscheduler(tid) != os.SCHED_OTHER:
+                continue                    # a loop thread with its own priority
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            n += 1
+        except ProcessLookupError:
+            continue                        # ended meanwhile
+        except PermissionError:
+            return 0, (f'SCHED_FIFO priority {priority} not permitted (needs root, '
+                       'CAP_SYS_NICE or an rtprio limit)')
+        except (OSError, AttributeError) as exc:
+            return 0, f'SCHED_FIFO priority {priority}: {exc}'
+    return n, None
+
+
 def pin_process(cpu: int) -> str | None:
     """Run every thread of this process on CPU ``cpu``; None or the reason it failed."""
     if not hasattr(os, 'sched_setaffinity'):

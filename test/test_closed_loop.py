@@ -425,9 +425,12 @@ def test_realtime_mode_runs_as_a_synchronous_drive_and_reports(ros_env, tmp_path
     assert set(doc['exit_codes']) == {'drive_stack'} and doc['exit_codes']['drive_stack'] == 0
     stats = doc['motor_sim']
     assert stats['mode'] == 'realtime' and stats['periods'] >= 1000
-    assert stats['realtime_priority'] == 50
+    assert stats['realtime_priority'] == 51          # the inverter clock above the reader (50)
     assert stats['priority_error'] is None or 'not permitted' in stats['priority_error']
     params = (out / 'params' / 'drive_stack.yaml').read_text()
+    assert 'realtime_priority: 50' in params     # the bridge's CAN reader
+    log = (out / 'logs' / 'drive_stack.log').read_text()
+    assert 'Traceback' not in log
     assert 'apply_at: next_period' in params and 'delay_compensation: true' in params
     # a machine that cannot keep up says so in the report instead of failing silently
     if not doc['drive_disabled_at_end']:

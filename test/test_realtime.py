@@ -56,3 +56,30 @@ def test_pin_process_moves_every_thread_and_rejects_a_missing_cpu():
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason='one CPU: nothing to choose')
 def test_default_cpu_is_the_highest_allowed():
     assert realtime.default_cpu() == max(os.sched_getaffinity(0))
+
+
+def test_floor_python_threads_sets_the_normal_ones_and_keeps_the_loop_threads():
+    """In a child process: a normal thread gets the floor priority, a thread that set
+    its own SCHED_FIFO priority keeps it (or, unprivileged, the reason comes back)."""
+    code = (
+        'import os, threading\n'
+        'from pmsm_control.realtime import floor_python_threads, set_thread_priority\n'
+        'ev, ready = threading.Event(), threading.Event()\n'
+        'err = {}\n'
+        'def loop():\n'
+        '    err["loop"] = set_thread_priority(20); ready.set(); ev.wait()\n'
+        'a = threading.Thread(target=ev.wait); a.start()\n'
+        'b = threading.Thread(target=loop); b.start(); ready.wait()\n'
+        'assert floor_python_threads(0) == (0, None)\n'
+        'n, why = floor_python_threads(2)\n'
+        'if why is None:\n'
+        '    assert err["loop"] is None\n'
+        '    assert n == 2, n   # the main thread and a; b had its own\n'
+        '    assert os.sched_getscheduler(a.native_id) == os.SCHED_FIFO\n'
+        '    assert os.sched_getparam(a.native_id).sched_priority == 2\n'
+        '    assert os.sched_getparam(b.native_id).sched_priority == 20\n'
+        'else:\n'
+        '    assert "not permitted" in why and n == 0\n'
+        'ev.set(); a.join(); b.join(); print("ok")\n')
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == 'ok', r.stderr

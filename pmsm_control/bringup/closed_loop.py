@@ -93,6 +93,11 @@ def parse_args(argv):
                         "the period's start misses its command (default: %(default)s)")
     p.add_argument('--latch-miss-seed', type=int, default=0,
                    help="motor_sim's latch_miss_seed (default: %(default)s)")
+    p.add_argument('--thread-priority', type=int, default=1,
+                   help='realtime mode, inproc: SCHED_FIFO priority of the other Python threads '
+                        'of drive_stack (executor, watchdogs), below --realtime-priority, so '
+                        "that no other process preempts one of them while it holds the GIL "
+                        '(0: normal scheduling) (default: %(default)s)')
     p.add_argument('--out', type=Path, help='output directory (default: out/closed_loop-<time>)')
     p.add_argument('--controller', default='bntsmc_ftdo', help='control law (default: %(default)s)')
     p.add_argument('--gains', help='gains file (default: config/controllers.yaml)')

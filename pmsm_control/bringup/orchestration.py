@@ -169,6 +169,8 @@ def start_nodes(setup: Setup, b: Bringup) -> None:
             opts += ['--cpu', str(setup.cpu)]
         if setup.mode == 'realtime':
             opts += ['--switch-interval', str(REALTIME_SWITCH_INTERVAL)]
+            if setup.thread_priority:
+                opts += ['--thread-priority', str(setup.thread_priority)]
         b.start('drive_stack', '--nodes', ','.join(NODES), *opts, '--ros-args', *ns,
                 '--params-file', write('drive_stack', stack))
     else:

@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 
 from pmsm_control.config_errors import ConfigError
+from pmsm_control.realtime import MAX_PRIORITY
 
 NODES = ('motor_sim', 'drive_bridge', 'speed_controller')
 TRANSPORTS = ('inproc', 'remote')
@@ -84,6 +85,13 @@ class Setup:
             raise ConfigError('--realtime-priority', f'must be 0..{MAX_PRIORITY}, '
                                                      f'got {args.realtime_priority}')
         self.priority = args.realtime_priority if args.mode == 'realtime' else 0
+        # the other Python threads of drive_stack (executor, watchdogs): SCHED_FIFO 1 in
+        # real time, so that no other process preempts one of them holding the GIL
+        # (benchmarks/bench_loop_tail.py: 11.7x -> 1.1x the bare loop's late wake-ups)
+        self.thread_priority = getattr(args, 'thread_priority', 1) if self.priority else 0
+        if not 0 <= self.thread_priority < max(self.priority, 1):
+            raise ConfigError('--thread-priority', f'must be 0..{max(self.priority - 1, 0)} '
+                              f'(below --realtime-priority), got {self.thread_priority}')
         self.scen_file = Path(args.scenarios) if args.scenarios else \
             package_config('scenarios/closed_loop.yaml')
         self.axis = axis or Axis(0, 1, 0, args.scenario or DEFAULT_SCENARIO,
@@ -176,7 +184,11 @@ class Setup:
         motor_sim.update(self.drive_params())
         bridge = dict(bus)
         if self.priority:
-            motor_sim['realtime_priority'] = bridge['realtime_priority'] = self.priority
+            # the inverter is the clock: above the CAN reader, so that the reader's work on
+            # a sample (the controller, the observers' topics) never delays a deadline on
+            # the CPU (it may still hold the GIL: up to the switch interval)
+            bridge['realtime_priority'] = self.priority
+            motor_sim['realtime_priority'] = min(self.priority + 1, MAX_PRIORITY)
         motor_sim['apply_at'] = 'next_period' if self.delay else 'next_pwm'
         if self.latch_miss:
             motor_sim.update({'latch_miss': self.latch_miss,

@@ -52,6 +52,7 @@ class LoopSettings:
     state_timeout: float = field(default=0.02, metadata=_range(1.0e-4, 10.0))  # [s] no state this long -> zero command, enable=0
     speed_limit: float = field(default=125.0, metadata=_range(0.0, 1.0e4))  # [rad/s] largest |setpoint|; larger ones are clamped
     transfer_tau: float = field(default=0.02, metadata=_range(0.0, 10.0))  # [s] decay time of the bumpless-transfer offset (0: none)
+    publish_observed: bool = True  # publish /speed, /iq, /id, /d1_hat per sample and, composed with the bridge (drive_stack), /drive/command for observers; false: not published (recorders see none of them; the loop is the same)
     delay_compensation: str = field(default='auto', metadata={'choices': DELAY_MODES, 'bool': True})  # one-step predictor (control/delay.py): auto (where the drive's reports of the command it applied show one period of delay), true (always: a drive that applies each command from the next period), false (never)
     joint_name: str = 'motor'  # the rotor's name in /joint_states (sensor_msgs/JointState: unwrapped mechanical angle, speed, estimated torque; control/joint_state.py)
 

@@ -79,6 +79,7 @@ class BridgeSettings:
     node_id: int = field(default=0, metadata=param_range(0, 7, 1))  # the drive's CAN node ID (one per axis on a bus): every frame ID is the DBC's + 2 x node_id (docs/can_protocol.md)
     node_id_check: float = field(default=0.1, metadata=param_range(0.0, 10.0))  # [s] configure listens this long for another controller's DriveCommand on this node ID and refuses to start if it hears one; 0: no check
     diagnostics_period: float = field(default=1.0, metadata=param_range(0.05, 60.0))  # [s] between /diagnostics reports (and on every change)
+    publish_observed: bool = True  # publish /drive/state where the controller takes the samples directly (drive_stack); false: not published there (recorders see no drive samples; the loop is the same). Standalone it is the loop and always published
 
 
 #: the parameters: the bridge's settings and the link's, all at the top level
@@ -107,6 +108,7 @@ class DriveBridge(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         declare(self, parameter_specs())
+        self._publish_observed = self.get_parameter('publish_observed').value
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.link: DriveLink | None = None
         self.proto: DriveProtocol | None = None
@@ -162,6 +164,7 @@ class DriveBridge(LifecycleNode):
             return SetParametersResult(successful=False, reason=str(exc))
         if self.link is not None:   # timeouts: take effect now
             self.link.config = link_config(values)
+        self._publish_observed = values['publish_observed']
         return SetParametersResult(successful=True)
 
     # ---- lifecycle ------------------------------------------------------------------
@@ -315,6 +318,8 @@ class DriveBridge(LifecycleNode):
                            st.u_dc, state, st.faults, self.link.applied_seq(s.applied, seq))
         if self._direct is not None:
             self._direct(fb)              # the controller answers before anyone else looks
+            if not self._publish_observed:
+                return
         elif self._intra_state is not None:
             msg = state_msg(fb)
             self._intra_state(msg)

@@ -63,7 +63,7 @@ from rclpy.utilities import remove_ros_args
 
 from pmsm_control.config_errors import EXIT_BAD_INPUT, ArgumentParser, ConfigError
 from pmsm_control.nodes.ros_msgs import drain
-from pmsm_control.realtime import pin_process
+from pmsm_control.realtime import floor_python_threads, pin_process
 
 NODE_NAMES = ('speed_controller', 'drive_bridge', 'motor_sim')
 DEFAULT_NODES = ('speed_controller', 'drive_bridge')
@@ -82,6 +82,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         'or with loop messages (the benchmark baseline) (default: %(default)s)')
     p.add_argument('--cpu', type=int, help='run the whole process on this CPU (default: '
                    "wherever the OS schedules it)")
+    p.add_argument('--thread-priority', type=int, default=0, metavar='P',
+                   help='SCHED_FIFO P (1..99) for every Python thread that has no priority of '
+                        'its own (executor, watchdogs), so that a GIL holder is not preempted '
+                        "by the machine's other processes while a loop thread waits for it; "
+                        'below the nodes\' realtime_priority (default 0: off)')
     p.add_argument('--switch-interval', type=float, metavar='S',
                    help="CPython's GIL switch interval [s] (default: Python's 0.005); "
                         'smaller: a thread woken for a deadline waits less for the GIL')
@@ -89,6 +94,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     if args.switch_interval is not None and not (math.isfinite(args.switch_interval) and
                                                   1e-6 <= args.switch_interval <= 0.1):
         p.error(f'--switch-interval: must be in 1e-6..0.1 s, got {args.switch_interval:g}')
+    if not 0 <= args.thread_priority <= 99:
+        p.error(f'--thread-priority: must be 0..99, got {args.thread_priority}')
     names = [n.strip() for n in args.nodes.split(',') if n.strip()]
     bad = [n for n in names if n not in NODE_NAMES]
     if bad or not names or len(set(names)) != len(names):
@@ -219,6 +226,12 @@ def main(argv=None) -> int:
         print(f'error: {error}', file=sys.stderr)
         code = EXIT_BAD_INPUT
         stop.set()
+    # after start: the bridge's threads exist (autostart), and the main thread runs the
+    # executor from here on
+    _, refused = floor_python_threads(args.thread_priority)
+    if refused:
+        print(f'warning: --thread-priority: {refused}; running with normal scheduling',
+              file=sys.stderr)
     try:
         stack.spin(stop)
         failure = stack.failed()

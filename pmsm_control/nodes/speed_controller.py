@@ -49,7 +49,7 @@ from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_PUBLISHER_QOS, LO
 from pmsm_control.nodes.ros_params import declare
 
 #: loop-only settings: a change needs no new law
-_LOOP_ONLY = frozenset({'state_timeout', 'speed_limit', 'joint_name'})
+_LOOP_ONLY = frozenset({'state_timeout', 'speed_limit', 'joint_name', 'publish_observed'})
 THROTTLE_S = 1.0     # throttled warnings: at most one per second per kind
 OPERATOR_TOPICS = ('speed', 'iq', 'id', 'd1_hat')     # relative: in the node's namespace
 #: the rotor as a joint (control/joint_state.py); relative, as joint_state_broadcaster's
@@ -211,6 +211,8 @@ class SpeedController(Node):
                 return
             self._write_command(cmd)
             self.loop_time.add(time.perf_counter_ns() - t0)
+            if not self.loop.config.loop.publish_observed:
+                return
             # Operator topics after the command: they must not delay the inverter.
             f64, pubs = self._float64_bytes, self.op_pub
             pubs[0].publish(f64(fb.omega))
@@ -225,6 +227,8 @@ class SpeedController(Node):
         """To the drive: the bridge first where composed; /drive/command either way."""
         if self._write is not None:
             self._write(cmd)
+            if not self.loop.config.loop.publish_observed:
+                return                  # composed: /drive/command is for observers only
         self.cmd_pub.publish(self._command_bytes(*command_values(cmd)))
 
     # -- setpoints ------------------------------------------------------------
