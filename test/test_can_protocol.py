@@ -236,9 +236,9 @@ def test_node_ids_shift_every_frame_and_stay_disjoint():
     assert len(set(flat)) == len(flat)
     assert max(p.command_id for p in protos) < min(p.motion_id for p in protos)
     p3 = protos[3]
-    fid, data = p3.encode_current(9, 1.5, -2.0)
-    assert fid == 0x127 and p3.length(fid) == 5 and p3.cycle_time(fid) == pytest.approx(1e-3)
-    assert p3.decode(fid, data) == P.Current(9, 1.5, -2.0)
+    fid, data = p3.encode_current(9, 1.5, -2.0, 7)
+    assert fid == 0x127 and p3.length(fid) == 6 and p3.cycle_time(fid) == pytest.approx(1e-3)
+    assert p3.decode(fid, data) == P.Current(9, 1.5, -2.0, 7)
     # another node's frame: not this node's (UnknownFrameError), but known as node 3's
     with pytest.raises(P.UnknownFrameError):
         proto.decode(fid, data)
