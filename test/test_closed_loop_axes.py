@@ -61,6 +61,9 @@ def test_two_axes_run_record_and_report_and_axis0_is_as_alone(ros_env, tmp_path,
         other = f'/axis{1 - i}/'
         assert f'/axis{i}/speed' in topics and f'/axis{i}/drive/state' in topics, topics
         assert not any(t.startswith(other) for t in topics), topics
+        # /clock is one per graph: two axes' sample clocks would interleave on it, so
+        # several axes run on the wall clock (docs/closed_loop.md)
+        assert '/clock' not in topics, topics
     assert refs[0] != refs[1]                    # different setpoints
     a0 = trace(out / 'axis0' / 'trace.csv')
     for name in alone.dtype.names:

@@ -9,16 +9,18 @@ import yaml
 
 from pmsm_control.bringup.driver import Driver
 from pmsm_control.bringup.processes import Bringup, BringupError
-from pmsm_control.bringup.run_setup import NODES, REALTIME_SWITCH_INTERVAL, RECORDED, Setup
+from pmsm_control.bringup.run_setup import NODES, REALTIME_SWITCH_INTERVAL, Setup
 
 
 class LoopError(RuntimeError):
     """The run could not go on; the message says which part and why."""
 
 
-def _unmet(drv: Driver, record: bool, intra: bool = False) -> list[str]:
+def _unmet(drv: Driver, recorded: list[str] | None, intra: bool = False) -> list[str]:
     """Conditions of 'every node is up' that do not hold yet, in words; ``intra``: the
-    controller and the bridge are connected inside drive_stack, not by subscriptions."""
+    controller and the bridge are connected inside drive_stack, not by subscriptions;
+    ``recorded``: the recorder's topics, None without a recorder."""
+    record = recorded is not None
     n = drv.node
     rec = 1 if record else 0
     loop = 0 if intra else 1
@@ -37,7 +39,7 @@ def _unmet(drv: Driver, record: bool, intra: bool = False) -> list[str]:
          n.count_subscribers('drive/command') >= loop + rec),
     ]
     if record:
-        for topic in RECORDED:
+        for topic in recorded:
             subs = n.get_subscriptions_info_by_topic(topic)
             need.append((f'mcap_recorder subscribed to {topic}',
                          any(s.node_name == 'mcap_recorder' for s in subs)))
@@ -73,7 +75,8 @@ def run_loop(setup: Setup, b: Bringup, drv: Driver, startup_timeout: float,
     state = {'missing': []}
 
     def up():
-        state['missing'] = _unmet(drv, setup.record, setup.transport == 'inproc')
+        state['missing'] = _unmet(drv, setup.recorded() if setup.record else None,
+                                  setup.transport == 'inproc')
         return not state['missing']
     _wait(up, startup_timeout, lambda: f'nodes did not come up within {startup_timeout:g} s '
           f"(still waiting for: {'; '.join(state['missing'])})", b)

@@ -48,7 +48,7 @@ class Axis:
     (one axis: the root namespace, node ID 0, the output directory itself)."""
 
     def __init__(self, index: int, count: int, node_id: int, scenario: str, out: Path):
-        self.index, self.node_id, self.scenario = index, node_id, scenario
+        self.index, self.count, self.node_id, self.scenario = index, count, node_id, scenario
         self.namespace = f'/axis{index}' if count > 1 else ''
         self.prefix = f'axis{index}_' if count > 1 else ''    # its processes' log names
         self.out = out / f'axis{index}' if count > 1 else out
@@ -167,6 +167,15 @@ class Setup:
             name = 'ideal'
         return {'drive.profile': name, **values}
 
+    def sim_clock(self) -> bool:
+        """Whether motor_sim publishes /clock and the nodes follow it: one axis in
+        lockstep (see params)."""
+        return self.mode == 'lockstep' and self.axis.count == 1
+
+    def recorded(self) -> list[str]:
+        """The recorder's topics (/clock only where motor_sim publishes it)."""
+        return RECORDED if self.sim_clock() else [t for t in RECORDED if t != '/clock']
+
     def params(self, can_url: str | None = None) -> dict[str, dict]:
         """Parameter documents of the three nodes (and the recorder); ``can_url``: the
         python-can-remote server (transport remote), else the in-process virtual bus."""
@@ -204,7 +213,13 @@ class Setup:
             # longer than any hold of a loaded machine.
             bridge.update(command_timeout=30.0, feedback_timeout=30.0)
             ctrl['state_timeout'] = 10.0
-            # motor_sim publishes /clock at t = k Ts: the nodes (and the log) follow it
+        # One axis in lockstep: motor_sim publishes /clock at t = k Ts and the nodes (and
+        # the log) follow it. /clock is absolute, one per ROS graph, while each axis's
+        # lockstep loop keeps its own sample clock: with several axes their /clock
+        # messages would interleave, so they run (and log) on the wall clock instead.
+        sim_clock = self.sim_clock()
+        motor_sim['publish_clock'] = sim_clock
+        if sim_clock:
             bridge['use_sim_time'] = ctrl['use_sim_time'] = True
         ns = self.namespace
         docs = {'motor_sim': _ros_params('motor_sim', motor_sim, ns),
@@ -212,6 +227,6 @@ class Setup:
                 'speed_controller': _ros_params('speed_controller', ctrl, ns)}
         if self.record:
             docs['mcap_recorder'] = _ros_params('mcap_recorder', {
-                'output': str((self.out / 'log').resolve()), 'topics': RECORDED,
-                'use_sim_time': lock}, ns)
+                'output': str((self.out / 'log').resolve()), 'topics': self.recorded(),
+                'use_sim_time': sim_clock}, ns)
         return docs
