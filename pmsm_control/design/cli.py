@@ -24,13 +24,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 from pmsm_control.config_errors import ArgumentParser, ConfigError, check_number, exit_on_config_error
+from pmsm_control.output_files import write_outputs
 
 LAWS = ('pi', 'bc_ndo', 'ntsmc_do', 'bntsmc', 'bntsmc_ftdo')
 
@@ -117,22 +115,6 @@ def report_md(args, b, gains, certs: dict) -> str:
                          f'{cert.decay_rate:.3g} | {label} | {op.omega:.1f} rad/s, {op.T_L:.2f} N m | '
                          f'{"-" if scale is None else f"{scale:.2f}"} |')
     return '\n'.join(lines) + '\n'
-
-
-def write_outputs(out: Path, files: dict[str, str]) -> None:
-    """All files at once: written to a sibling temporary directory, then moved in."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix='.design-', dir=out))
-    except OSError as exc:
-        raise ConfigError('--out', f'cannot create {out} ({exc.strerror})') from None
-    try:
-        for name, text in files.items():
-            (tmp / name).write_text(text)
-        for name in files:
-            os.replace(tmp / name, out / name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _finite(obj):

@@ -17,9 +17,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +24,7 @@ import numpy as np
 from pmsm_control.config_errors import ConfigError
 from pmsm_control.identify.fits import Estimate
 from pmsm_control.model.params import DriveLimits, MotorParams
+from pmsm_control.output_files import write_outputs  # noqa: F401 (outputs.write_outputs)
 
 UNITS = {'R_s': 'Ohm', 'L_d': 'H', 'L_q': 'H', 'Phi': 'Wb', 'J': 'kg m^2', 'B': 'N m s/rad',
          'n_p': '', 'V_dc': 'V', 'i_max': 'A', 'i_trip': 'A'}
@@ -216,24 +214,6 @@ def plot_fits(session, path: Path) -> str:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return f'Fits: {path.name}.'
-
-
-def write_outputs(out: Path, files: dict[str, str], binaries: dict[str, Path] | None = None) -> None:
-    """All files at once: written to a temporary directory beside them, then moved in."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix='.identify-', dir=out))
-    except OSError as exc:
-        raise ConfigError('--out', f'cannot create {out} ({exc.strerror})') from None
-    try:
-        for name, text in files.items():
-            (tmp / name).write_text(text)
-        for name in files:
-            os.replace(tmp / name, out / name)
-        for name, src in (binaries or {}).items():
-            os.replace(src, out / name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def json_text(doc: dict) -> str:
