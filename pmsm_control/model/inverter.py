@@ -422,7 +422,9 @@ class Inverter:
 
     def _miss_latch(self, n: int) -> None:
         """This period's start update misses: enabling commands due now move to the next
-        period's start (behind anything newer due there); disables still act."""
+        period's start, where a newer command due there is taken after them and
+        supersedes them (a missed command then holds one more period only where none
+        newer came); disables still act."""
         due = [c for c in self._pending if c[0] <= 0 and c[3]]
         if not due:
             return
