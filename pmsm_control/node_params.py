@@ -231,6 +231,21 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return out
 
 
+def params_document(node_name: str, values: Mapping[str, Any], namespace: str = '') -> dict:
+    """The ROS 2 params-file document of one node, the inverse of ``flatten``: dotted
+    names become nested mappings under ``NODE: ros__parameters:``. In a namespace the
+    key is the node's full name (``/axis0/motor_sim``): a bare name matches the node in
+    the root namespace only."""
+    nested: dict = {}
+    for name, value in values.items():
+        d = nested
+        *path, last = name.split('.')
+        for part in path:
+            d = d.setdefault(part, {})
+        d[last] = value
+    return {f'{namespace}/{node_name}' if namespace else node_name: {'ros__parameters': nested}}
+
+
 def load_params_file(path, node_name: str) -> dict[str, Any]:
     """Flat parameters of ``node_name`` from a ROS 2 params file (``ros__parameters``)."""
     data = load_yaml_mapping(path)

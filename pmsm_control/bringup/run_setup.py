@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 
 from pmsm_control.config_errors import ConfigError
+from pmsm_control.node_params import params_document
 from pmsm_control.realtime import MAX_PRIORITY
 
 NODES = ('motor_sim', 'drive_bridge', 'speed_controller')
@@ -23,20 +24,6 @@ REALTIME_SWITCH_INTERVAL = 0.0005    # s, drive_stack's GIL switch interval in r
 RECORDED = ['speed_ref', 'load_torque', 'drive/state', 'drive/command', 'speed', 'iq',
             'id', 'd1_hat', '/diagnostics', 'motor_sim/true_state', '/clock', 'joint_states']
 DEFAULT_SCENARIO = 'load_step_600'
-
-
-def _ros_params(node: str, values: dict, namespace: str = '') -> dict:
-    """A ROS 2 parameter file document; dotted names become nested mappings. In a
-    namespace the key is the node's full name (``/axis0/motor_sim``): a bare name
-    matches the node in the root namespace only."""
-    nested: dict = {}
-    for name, value in values.items():
-        d = nested
-        *path, last = name.split('.')
-        for part in path:
-            d = d.setdefault(part, {})
-        d[last] = value
-    return {f'{namespace}/{node}' if namespace else node: {'ros__parameters': nested}}
 
 
 def default_out() -> Path:
@@ -222,11 +209,11 @@ class Setup:
         if sim_clock:
             bridge['use_sim_time'] = ctrl['use_sim_time'] = True
         ns = self.namespace
-        docs = {'motor_sim': _ros_params('motor_sim', motor_sim, ns),
-                'drive_bridge': _ros_params('drive_bridge', bridge, ns),
-                'speed_controller': _ros_params('speed_controller', ctrl, ns)}
+        docs = {'motor_sim': params_document('motor_sim', motor_sim, ns),
+                'drive_bridge': params_document('drive_bridge', bridge, ns),
+                'speed_controller': params_document('speed_controller', ctrl, ns)}
         if self.record:
-            docs['mcap_recorder'] = _ros_params('mcap_recorder', {
+            docs['mcap_recorder'] = params_document('mcap_recorder', {
                 'output': str((self.out / 'log').resolve()), 'topics': self.recorded(),
                 'use_sim_time': sim_clock}, ns)
         return docs

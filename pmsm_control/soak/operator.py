@@ -25,20 +25,9 @@ import sys
 import time
 from pathlib import Path
 
+from pmsm_control.node_params import flatten
+
 FLOOD_VALUES = (math.nan, math.inf, -math.inf, 1e300, -1e300, -0.0)
-
-
-def _flat(doc: dict, node: str) -> dict:
-    out = {}
-
-    def walk(d, prefix):
-        for k, v in d.items():
-            if isinstance(v, dict):
-                walk(v, f'{prefix}{k}.')
-            else:
-                out[f'{prefix}{k}'] = v
-    walk(doc[node]['ros__parameters'], '')
-    return out
 
 
 def valid_change(name: str, nominal, rng: random.Random):
@@ -105,7 +94,8 @@ def flood(node, args) -> dict:
 def storm(node, args) -> dict:
     import yaml
     from rcl_interfaces.srv import SetParametersAtomically
-    nominal = _flat(yaml.safe_load(Path(args.params_file).read_text()), 'speed_controller')
+    doc = yaml.safe_load(Path(args.params_file).read_text())
+    nominal = flatten(doc['speed_controller']['ros__parameters'])
     client = node.create_client(SetParametersAtomically,
                                 '/speed_controller/set_parameters_atomically')
     if not client.wait_for_service(timeout_sec=20.0):

@@ -30,6 +30,7 @@ import numpy as np
 import yaml
 
 from pmsm_control.bringup.processes import BringupError, Child, child_env, executable_dir, free_port
+from pmsm_control.node_params import flatten, params_document
 from pmsm_control.soak.fault_bus import KEY_ENV
 from pmsm_control.soak.invariants import Events, Loss
 from pmsm_control.soak.schedule import RESTARTS, Plan, Settings, value_at
@@ -59,30 +60,6 @@ class Timing:
         # never below the 1 ms defaults' absolute values
         return cls(Ts, max(20 * Ts, 0.01), max(30 * Ts, 0.02), max(40 * Ts, 0.02),
                    max(50 * Ts, 0.02))
-
-
-def _ros_doc(node: str, flat: dict) -> dict:
-    nested: dict = {}
-    for name, value in flat.items():
-        d = nested
-        *path, last = name.split('.')
-        for part in path:
-            d = d.setdefault(part, {})
-        d[last] = value
-    return {node: {'ros__parameters': nested}}
-
-
-def _flat(doc: dict) -> dict:
-    out = {}
-
-    def walk(d, prefix):
-        for k, v in d.items():
-            if isinstance(v, dict):
-                walk(v, f'{prefix}{k}.')
-            else:
-                out[f'{prefix}{k}'] = v
-    walk(doc, '')
-    return out
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict]:
@@ -276,7 +253,7 @@ class Soak:
         if r.returncode != 0:
             raise BringupError(f'design failed: {r.stderr.strip()[-300:]}')
         doc = yaml.safe_load((d / 'speed_controller.yaml').read_text())
-        return _flat(doc['speed_controller']['ros__parameters'])
+        return flatten(doc['speed_controller']['ros__parameters'])
 
     def _docs(self) -> dict[str, dict]:
         tm = self.timing
@@ -292,10 +269,10 @@ class Soak:
         for name, doc in (('motor_sim', sim), ('drive_bridge', bridge), ('speed_controller', ctrl)):
             doc.update(self.overrides.get(name, {}))
         self.ctrl_file = self.out / 'params' / 'speed_controller_nominal.yaml'
-        self.ctrl_file.write_text(yaml.safe_dump(_ros_doc('speed_controller', ctrl)))
-        return {'motor_sim': _ros_doc('motor_sim', sim),
-                'drive_bridge': _ros_doc('drive_bridge', bridge),
-                'speed_controller': _ros_doc('speed_controller', ctrl)}
+        self.ctrl_file.write_text(yaml.safe_dump(params_document('speed_controller', ctrl)))
+        return {'motor_sim': params_document('motor_sim', sim),
+                'drive_bridge': params_document('drive_bridge', bridge),
+                'speed_controller': params_document('speed_controller', ctrl)}
 
     def start_drive(self, which: str) -> None:
         """(Re)start 'controller', 'bridge' (or, layout stack, both in drive_stack)."""
@@ -310,7 +287,7 @@ class Soak:
     def start_recorder(self) -> None:
         n = len(self.segments)
         path = (self.out / 'log' / f'log_{n}').resolve()
-        doc = _ros_doc('mcap_recorder', {'output': str(path), 'topics': RECORDED,
+        doc = params_document('mcap_recorder', {'output': str(path), 'topics': RECORDED,
                                          'chunk_interval': self.chunk_interval,
                                          **self.overrides.get('mcap_recorder', {})})
         self._node('recorder', 'mcap_recorder', doc)
