@@ -4,9 +4,9 @@ What a user runs on a ROS machine is ``rosdep install --from-paths src --ignore-
 it fails on the first key rosdep does not know. The keys that resolve on Jazzy are the
 top-level keys of rosdistro's ``rosdep/*.yaml`` and the package names of
 ``jazzy/distribution.yaml``: that list (one key a line, ``#`` comments) is read from
-``../shared/rosdep/jazzy-keys.txt`` beside the checkout, or from the file
-``PMSM_ROSDEP_KEYS`` names. Without it the key check is skipped with a reason
-(``PMSM_REQUIRE_ROSDEP_KEYS=1``, set by .ci/run, makes that a failure).
+the file ``PMSM_ROSDEP_KEYS`` names (.ci/run names CI's copy). Without it the key check
+is skipped with a reason (``PMSM_REQUIRE_ROSDEP_KEYS=1``, set by .ci/run, makes that a
+failure).
 
 The README's dependency table (between its ``dependencies:begin/end`` markers) is the
 one statement of which import comes from which pip distribution under which key; this
@@ -25,8 +25,7 @@ import pytest
 
 from conftest import REPO
 
-KEYS_FILE = Path(os.environ.get('PMSM_ROSDEP_KEYS',
-                                REPO.parent / 'shared' / 'rosdep' / 'jazzy-keys.txt'))
+KEYS_FILE = Path(os.environ['PMSM_ROSDEP_KEYS']) if os.environ.get('PMSM_ROSDEP_KEYS') else None
 NO_KEY = '-'
 
 
@@ -138,8 +137,9 @@ def test_every_pip_distribution_is_in_requirements_in():
 
 
 def test_every_key_resolves_on_jazzy():
-    if not KEYS_FILE.is_file():
-        reason = (f'the list of rosdep keys that resolve on Jazzy is not at {KEYS_FILE} '
+    if KEYS_FILE is None or not KEYS_FILE.is_file():
+        where = f'not at {KEYS_FILE}' if KEYS_FILE else 'not given'
+        reason = (f'the list of rosdep keys that resolve on Jazzy is {where} '
                   '(set PMSM_ROSDEP_KEYS to its path); the keys of package.xml were not '
                   'checked')
         if os.environ.get('PMSM_REQUIRE_ROSDEP_KEYS') == '1':
