@@ -328,7 +328,9 @@ class Soak:
             rclpy.try_shutdown()
         return {'rows': rows, 't0': t0}
 
-    def _alive_check(self) -> None:
+    def _exited(self):
+        """Each process that exited unexpectedly since the last call, reported as a
+        liveness violation once: (role, child, exit code)."""
         for role, c in list(self.children.items()):
             rc = c.popen.poll()
             if rc is not None and role not in self.expected_exit:
@@ -336,7 +338,12 @@ class Soak:
                 self.ev.reported.append({'invariant': 'liveness', 't': self.now(),
                                          'process': c.name, 'what': f'exited with code {rc}',
                                          'log': c.tail(3)})
-                raise BringupError(f'{c.name} exited with code {rc} ({c.tail(3)})')
+                yield role, c, rc
+
+    def _alive_check(self) -> None:
+        """Bring-up: an exited process ends the run."""
+        for _, c, rc in self._exited():
+            raise BringupError(f'{c.name} exited with code {rc} ({c.tail(3)})')
 
     def _wait_up(self, timeout: float = 120.0) -> None:
         op = self.op
@@ -631,20 +638,14 @@ class Soak:
                 probes[node] = (t_sent, self.op.ask(node))
 
     def _alive_check_run(self) -> None:
-        for role, c in list(self.children.items()):
-            rc = c.popen.poll()
-            if rc is not None and role not in self.expected_exit:
-                self.expected_exit.add(role)
-                self.ev.reported.append({'invariant': 'liveness', 't': self.now(),
-                                         'process': c.name, 'what': f'exited with code {rc}',
-                                         'log': c.tail(3)})
-                # the run goes on: the part is started again, as an operator would
-                if role in ('controller', 'bridge', 'stack'):
-                    self.start_drive(role if role != 'stack' else 'bridge')
-                elif role == 'recorder':
-                    self.start_recorder()
-                elif role == 'fault_bus':
-                    self._start_bus()
+        """During the run: the part is started again, as an operator would."""
+        for role, _, _ in list(self._exited()):
+            if role in ('controller', 'bridge', 'stack'):
+                self.start_drive(role if role != 'stack' else 'bridge')
+            elif role == 'recorder':
+                self.start_recorder()
+            elif role == 'fault_bus':
+                self._start_bus()
 
     # -- the end -----------------------------------------------------------------------
     def _shut_down(self) -> None:
