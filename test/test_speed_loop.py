@@ -77,13 +77,56 @@ def test_a_drive_not_enabled_keeps_the_law_at_the_measurement():
     loop.set_setpoint(50.0)
     for k in range(50):
         cmd = loop.update(feedback(k, state=DriveState.FAULT, faults=Fault.OVERCURRENT), 0.0)
-        # the answer enables with zero voltage: the law runs from the next sample
+        # the answer enables at the voltage holding zero current (zero at rest): the
+        # law runs from the next sample
         assert cmd.enable and (cmd.u_d, cmd.u_q) == (0.0, 0.0)
     # restarted every sample: no integrator wound up while no current could flow
     assert loop.count['drive_not_enabled'] == 50 and loop.status() == 'drive_not_enabled'
     assert loop.faults == Fault.OVERCURRENT
     assert loop.update(feedback(50, state=None), 0.0).enable    # no state known: not enabled
     assert loop.count['drive_not_enabled'] == 51
+
+
+def test_a_spinning_rotor_is_caught_without_a_current_spike():
+    """Enabling a drive on a turning rotor: the answer to a not-ENABLED sample is the
+    back EMF (eq. (1) at i = 0), so the gates close on no current. Measured on the
+    inverter model: zero voltage there is a short circuit that trips it."""
+    from pmsm_control.model.inverter import ENABLED, Inverter, InverterSettings
+    from pmsm_control.model.params import DriveLimits, MotorParams
+    motor, limits = MotorParams(), DriveLimits()
+    loop, _, _ = make()
+    omega = 60.0
+    cmd = loop.update(feedback(0, omega=omega, state=DriveState.DISABLED), 0.0)
+    assert cmd.enable and cmd.u_d == 0.0
+    assert cmd.u_q == pytest.approx(motor.n_p * omega * motor.Phi, rel=1e-12)
+    # a back EMF beyond the voltage circle cannot be held: not enabled until it slows
+    w_top = limits.u_max / (motor.n_p * motor.Phi)
+    top = loop.update(feedback(1, omega=1.01 * w_top, state=DriveState.DISABLED), 0.0)
+    assert not top.enable and (top.u_d, top.u_q) == (0.0, 0.0)
+    assert loop.count['catch_refused'] == 1
+    assert loop.update(feedback(2, omega=-0.99 * w_top, state=DriveState.DISABLED), 0.0).enable
+
+    def enable_on_turning_rotor(first):
+        inv = Inverter(motor, limits, InverterSettings())
+        inv.reset(omega=omega)
+        loop, _, _ = make()
+        loop.set_setpoint(omega)
+        peak = 0.0
+        for k in range(100):
+            s = inv.sample()
+            cmd = loop.update(DriveFeedback(k, s.t, s.omega, s.theta, s.i_d, s.i_q,
+                                            s.u_dc, s.state, s.faults), s.t)
+            if k == 0 and first is not None:
+                cmd = cmd._replace(u_d=first[0], u_q=first[1])
+            inv.command(cmd.u_d, cmd.u_q, cmd.enable)
+            inv.advance()
+            peak = max(peak, math.hypot(inv.x[0], inv.x[1]))
+        return inv, peak
+
+    inv, peak = enable_on_turning_rotor(None)
+    assert inv.state == ENABLED and inv.trips == 0 and peak < 0.5 * limits.i_trip
+    shorted, _ = enable_on_turning_rotor((0.0, 0.0))      # the old answer: zero voltage
+    assert shorted.trips >= 1
 
 
 def test_stale_state_disables_then_the_next_sample_restarts():

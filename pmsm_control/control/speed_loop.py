@@ -16,10 +16,18 @@ and writes the returned ``DriveCommand`` to the drive. What the loop decides:
 - restart: on the first sample, after a stale period, after a non-finite
   measurement and while the drive is not ENABLED (no current flows: the law would
   only wind up), the law restarts from the measurement (``BumplessLaw.restart``);
-  while the drive is not ENABLED the answer enables it with zero voltage: the law
-  runs from the next sample (restarted there from that sample's measurement), so
-  the power stage starts from rest, not from a voltage of a law about to restart
-  (with a real drive's noisy measurement the two differ);
+  while the drive is not ENABLED the answer enables it with the voltage that holds
+  zero current at the measured speed (``catch_voltage``: eq. (1) at i = 0, the
+  back EMF, so that a spinning rotor is caught without a short-circuit current:
+  zero voltage shorts the paper's motor turning at 25 rad/s into its 15 A trip
+  level in about 1.6 ms). A rotor faster than that voltage can hold (back EMF
+  beyond the circle |u| <= V_dc/sqrt(3); the laws keep i_d = 0, no field
+  weakening) cannot be caught: current would flow whatever the drive applies, so
+  the answer stays enable off until the rotor has slowed (counted as
+  ``catch_refused``); the law runs from the next sample (restarted there from that
+  sample's measurement), so the power stage starts from the machine's own state,
+  not from a voltage of a law about to restart (with a real drive's noisy
+  measurement the two differ);
 - setpoint: ``set_setpoint`` rejects NaN/inf and clamps to +/-``speed_limit``;
 - faults: a non-finite measurement is answered with zero voltage, enable off;
 - applied command: the sample's ``applied`` (which command the drive ran on over the
@@ -38,6 +46,7 @@ from typing import Callable
 
 from pmsm_control.control.base import Measurement
 from pmsm_control.control.bumpless import BumplessLaw
+from pmsm_control.control.delay import holding_voltage
 from pmsm_control.control.loop_timing import TimeStats
 from pmsm_control.control.sample_gate import REORDER_WINDOW, SampleGate, finite  # noqa: F401
 from pmsm_control.control.speed_controller_params import SpeedControllerConfig
@@ -45,7 +54,7 @@ from pmsm_control.drive_interface import DriveCommand, DriveFeedback, DriveState
 
 COUNTERS = ('samples', 'seq_gaps', 'dropped_reordered', 'dropped_duplicate', 'seq_resets',
             'bad_layout', 'bad_measurement', 'setpoints_rejected', 'setpoints_clamped',
-            'stale_faults', 'drive_not_enabled', 'param_changes_applied',
+            'stale_faults', 'drive_not_enabled', 'catch_refused', 'param_changes_applied',
             'param_changes_rejected')
 
 #: on_event(level, text, throttle_key): level 'info', 'warning' or 'error'; events
@@ -113,7 +122,13 @@ class SpeedLoop:
             self.law.restart(meas)
             self._need_restart = not enabled
         if not enabled:
-            return DriveCommand(seq, stamp, 0.0, 0.0, True)
+            u = self.catch_voltage(fb.omega)
+            if u is None:
+                self.count['catch_refused'] += 1
+                self._on_event('warning', f'rotor at {fb.omega:.1f} rad/s: its back EMF is beyond '
+                               'the voltage circle, not enabling until it slows', 'catch_refused')
+                return DriveCommand(seq, stamp, 0.0, 0.0, False)
+            return DriveCommand(seq, stamp, *u, True)
         # the drive's report: periods between the sample the applied command answered
         # and the start of the period just measured (control/delay.py, auto)
         lag = seq - 1 - fb.applied if fb.applied >= 0 else None
@@ -121,6 +136,17 @@ class SpeedLoop:
         u = self.law.step(meas, self.setpoint, lag)
         self.step_time.add(time.perf_counter_ns() - t0)
         return DriveCommand(seq, stamp, u.u_d, u.u_q, True)
+
+    def catch_voltage(self, omega: float) -> tuple[float, float] | None:
+        """(u_d, u_q) that enables the drive on a rotor turning at ``omega`` [rad/s]
+        with no current: the holding voltage of eq. (1) at i_d = i_q = 0 (u_q = n_p
+        omega Phi, control/delay.py holding_voltage); None where it is beyond the
+        voltage circle (the rotor is too fast to catch)."""
+        c = self.law.controller
+        u_d, u_q = holding_voltage(c.motor, 0.0, 0.0, omega)
+        if math.hypot(u_d, u_q) > c.limits.u_max:
+            return None
+        return u_d, u_q
 
     @property
     def d1_hat(self) -> float:
