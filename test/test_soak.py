@@ -46,8 +46,8 @@ def test_bad_input_is_one_line_and_exit_2(args, what, tmp_path):
 
 def test_schedule_has_every_kind_is_seeded_and_clears_in_time():
     s = Settings(duration=60.0, seed=7)
-    a = make_plan(s, peak_torque=19.2, longest_watchdog=0.08)
-    b = make_plan(s, peak_torque=19.2, longest_watchdog=0.08)
+    a = make_plan(s, peak_torque=12.8, longest_watchdog=0.08)
+    b = make_plan(s, peak_torque=12.8, longest_watchdog=0.08)
     assert [f.as_dict() for f in a.faults] == [f.as_dict() for f in b.faults]
     assert {f.kind for f in a.faults} == set(KINDS)
     for f in a.faults:
@@ -56,7 +56,7 @@ def test_schedule_has_every_kind_is_seeded_and_clears_in_time():
         assert 0 < f.start < f.end <= s.duration - limit + 1e-9, f
         if f.kind == 'stop_controller':
             assert f.end - f.start >= 2 * 0.08     # longer than the watchdog
-    c = make_plan(Settings(duration=60.0, seed=8), peak_torque=19.2, longest_watchdog=0.08)
+    c = make_plan(Settings(duration=60.0, seed=8), peak_torque=12.8, longest_watchdog=0.08)
     assert [f.kind for f in c.faults] != [f.kind for f in a.faults]
 
 

@@ -108,7 +108,8 @@ def run(s: Settings, timing, layout: str, out: Path, overrides: dict) -> int:
     from pmsm_control.soak.schedule import make_plan
 
     motor, limits = load_motor_file(package_config('motor.yaml'))
-    peak = 1.5 * motor.n_p * motor.Phi * limits.i_max      # N m at the drive's current limit
+    # N m at the drive's current limit, eq. (3) with i_d = 0 (T_e = n_p Phi i_q)
+    peak = motor.n_p * motor.Phi * limits.i_max
     plan = make_plan(s, peak_torque=peak, longest_watchdog=timing.inverter_watchdog)
     soak = Soak(s, plan, layout, out, overrides, timing)
     t_wall = time.monotonic()

@@ -548,7 +548,9 @@ class Soak:
             st.update(child=self._start(f'{k}_{i}', argv), result=res)
             self.expected_exit.add(f'{k}_{i}')
         elif k == 'overload':
-            st['torque'] = f.params['torque']
+            # against the rotation the scenario asks for now (T_L > 0 brakes omega > 0)
+            st['torque'] = math.copysign(f.params['torque'],
+                                         value_at(self.plan.setpoints, self.now()))
         self.live[i] = st
 
     def _fault_step(self, i: int) -> None:

@@ -31,7 +31,7 @@ KINDS: dict[str, tuple[str, tuple[float, float], str]] = {
     'stop_controller': ('processes', (0.0, 1.5), 'speed_controller SIGSTOPped, SIGCONT after the duration'),
     'setpoint_flood': ('operator input', (0.5, 2.0), '/speed_ref at 10 kHz: NaN, inf, 1e300, -0.0'),
     'param_storm': ('operator input', (1.0, 3.0), 'random valid and invalid parameter sets at 100 Hz'),
-    'overload': ('operator input', (0.2, 1.0), "load torque beyond the motor's rating: 1.2-1.9 x the rated torque (half the drive's peak torque at i_max)"),
+    'overload': ('operator input', (0.2, 1.0), "load torque beyond the rating, against the rotation: 1.2-1.9 x the rated torque (half the drive's peak torque at i_max)"),
 }
 #: kinds whose recovery includes starting a process again
 RESTARTS = ('kill_controller', 'kill_bridge', 'bus_restart')
@@ -134,7 +134,10 @@ def _params(kind: str, rng: random.Random, *, peak_torque: float, stop_min: floa
     if kind == 'bus_restart':
         return {'signal': rng.choice(('SIGKILL', 'SIGTERM'))}
     if kind == 'overload':
-        return {'torque': rng.choice((1, -1)) * 0.5 * peak_torque * rng.uniform(1.2, 1.9)}
+        # a magnitude: the runner applies it against the rotation (a drag or a jam; an
+        # overhauling load this large drives the rotor past the speed the voltage
+        # circle holds, docs/soak.md "Limits")
+        return {'torque': 0.5 * peak_torque * rng.uniform(1.2, 1.9)}
     if kind == 'stop_controller':
         return {'min_duration': stop_min}
     if kind in ('setpoint_flood', 'param_storm'):
