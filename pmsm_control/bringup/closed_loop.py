@@ -103,6 +103,11 @@ def parse_args(argv):
     p.add_argument('--gains', help='gains file (default: config/controllers.yaml)')
     p.add_argument('--motor', help='motor file (default: config/motor.yaml)')
     p.add_argument('--no-record', action='store_true', help='do not start mcap_recorder')
+    p.add_argument('--sim-clock', choices=('auto', 'off'), default='auto',
+                   help="auto: one axis in lockstep runs on simulated time (motor_sim "
+                        "publishes /clock, the nodes and the log follow it); off: the wall "
+                        "clock (a benchmark baseline; analyze then needs --sample-period) "
+                        '(default: %(default)s)')
     p.add_argument('--startup-timeout', type=float, default=90.0,
                    help='s for every node to come up (default: %(default)s)')
     p.add_argument('--stall-timeout', type=float, default=20.0,

@@ -137,6 +137,7 @@ class Setup:
             raise ConfigError('--out', f'{self.out} exists and is not empty')
         self.namespace, self.node_id = self.axis.namespace, self.axis.node_id
         self.record = not args.no_record
+        self.sim_clock_wanted = getattr(args, 'sim_clock', 'auto') != 'off'
         # One bus between processes (python-can-remote): every node in its own process
         # (transport remote), or several axes on one bus; else python-can's in-process bus.
         self.shared_bus = args.transport == 'remote' or getattr(args, 'bus', None) == 'remote'
@@ -156,8 +157,8 @@ class Setup:
 
     def sim_clock(self) -> bool:
         """Whether motor_sim publishes /clock and the nodes follow it: one axis in
-        lockstep (see params)."""
-        return self.mode == 'lockstep' and self.axis.count == 1
+        lockstep (see params), unless ``--sim-clock off``."""
+        return self.sim_clock_wanted and self.mode == 'lockstep' and self.axis.count == 1
 
     def recorded(self) -> list[str]:
         """The recorder's topics (/clock only where motor_sim publishes it)."""
