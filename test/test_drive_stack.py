@@ -174,3 +174,87 @@ def test_bad_input_is_one_line_and_exit_2(spawn, tmp_path, args, ros_args, text)
     errors = [ln for ln in out.splitlines() if ln.startswith('error:')]
     assert proc.popen.returncode == 2, out[-2000:]
     assert len(errors) == 1 and text in errors[0] and 'Traceback' not in out, out[-2000:]
+
+
+# ---- simulated time: one source for the whole stack (nodes/stack_clock.py) -------------
+
+def sim_time_params(tmp_path, channel: str, motor_sim: bool) -> str:
+    """stack_params with the bridge and the controller on use_sim_time; motor_sim (if
+    in the stack) publishing /clock."""
+    path = stack_params(tmp_path, channel)
+    doc = yaml.safe_load(open(path))
+    for name in ('drive_bridge', 'speed_controller'):
+        doc[name]['ros__parameters']['use_sim_time'] = True
+    if motor_sim:
+        doc['motor_sim']['ros__parameters']['publish_clock'] = True
+    else:
+        del doc['motor_sim']
+    with open(path, 'w') as f:
+        yaml.safe_dump(doc, f)
+    return path
+
+
+def clock_subscribers(node) -> list[str]:
+    return sorted(i.node_name for i in node.get_subscriptions_info_by_topic('/clock'))
+
+
+def test_with_motor_sim_the_stack_takes_its_time_from_motor_sim_without_a_subscription(
+        spawn, user, tmp_path):
+    """Every loop message of the bridge (/drive/state) and of the controller
+    (/drive/command) carries the simulated time at which motor_sim sent that sample,
+    k Ts, though nothing in the stack subscribes to /clock (motor_sim still publishes
+    it, for the recorder)."""
+    proc = spawn('drive_stack', '--nodes', NODES, '--ros-args', '--params-file',
+                 sim_time_params(tmp_path, 'stack_sim_time', motor_sim=True))
+    n = user.node
+    user.spin_until(lambda: user.ref.get_subscription_count() >= 1 and
+                    user.run_until.get_subscription_count() >= 1 and
+                    n.count_publishers('/clock') == 1, 90.0, 'drive_stack to come up')
+    user.set_ref(30.0)
+    user.set_ref(0.5, user.run_until)        # 500 samples, then the clock holds
+    user.spin_until(lambda: len(user.states) >= 400 and user.quiet(), 90.0,
+                    'the loop to run to its hold point')
+    # the graph: one /clock publisher (motor_sim), no subscriber (each node's own
+    # TimeSource subscription removed, no shared one either)
+    assert n.count_publishers('/clock') == 1
+    assert clock_subscribers(n) == []
+    ts = 1e-3
+    offsets = {round(s.stamp - s.seq * ts, 9) for s in user.states}
+    assert len(offsets) == 1, sorted(offsets)[:5]            # every sample at its k Ts
+    (offset,) = offsets
+    assert abs(offset) < 10 * ts                             # simulated, not wall time
+    answered = [c for c in user.commands if c.enable == 1.0]
+    assert len(answered) >= 400
+    assert {round(c.stamp - c.seq * ts, 9) for c in answered} == {offset}
+    rc = proc.stop()
+    assert rc == 0 and 'Traceback' not in proc.output(), proc.output()[-3000:]
+
+
+def test_without_motor_sim_the_stack_shares_one_clock_subscription(spawn, user, tmp_path):
+    """/clock from another process (here this test): one subscription in the stack,
+    and both nodes' clocks follow it (their /diagnostics stamps)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Clock
+    proc = spawn('drive_stack', '--nodes', 'drive_bridge,speed_controller', '--ros-args',
+                 '--params-file', sim_time_params(tmp_path, 'stack_clock_sub', motor_sim=False))
+    n = user.node
+    clock = n.create_publisher(Clock, '/clock', 10)
+    stamps: dict[str, int] = {}
+
+    def on_diag(msg):
+        for status in msg.status:
+            stamps[status.name.split(':')[0]] = (msg.header.stamp.sec * 10**9 +
+                                                 msg.header.stamp.nanosec)
+    n.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    t = Clock()
+    t.clock.sec, t.clock.nanosec = 1234, 500_000_000
+
+    def both_on_the_clock():
+        clock.publish(t)
+        return all(stamps.get(name) == 1_234_500_000_000
+                   for name in ('drive_bridge', 'speed_controller'))
+    user.spin_until(both_on_the_clock, 90.0, 'both nodes to stamp with the published /clock')
+    user.spin_until(lambda: len(clock_subscribers(n)) >= 1, 30.0, 'the /clock subscription')
+    assert clock_subscribers(n) == ['drive_bridge']
+    rc = proc.stop()
+    assert rc == 0 and 'Traceback' not in proc.output(), proc.output()[-3000:]

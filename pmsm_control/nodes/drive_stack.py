@@ -26,6 +26,9 @@ benchmarks/bench_closed_loop.py.
 
 With motor_sim in the stack (simulation), give motor_sim and drive_bridge
 ``interface: virtual`` and the same ``channel``: python-can's in-process bus.
+The nodes on ``use_sim_time`` share one clock source (nodes/stack_clock.py): motor_sim's
+clock thread where it publishes /clock (no /clock subscription, no executor wake per
+tick), else one /clock subscription for all of them.
 
 ``--cpu N`` runs the whole process on CPU N (pmsm_control/realtime.py): the sample
 is handed from thread to thread under the GIL, and across cores every hand-over
@@ -124,6 +127,10 @@ class DriveStack:
         elif self.intra_process:
             state_input = self.controller.connect_intra_process(self.bridge.take_command)
             self.bridge.connect_intra_process(state_input)
+        # The nodes on simulated time share one source: motor_sim's clock, else one
+        # /clock subscription (nodes/stack_clock.py).
+        from pmsm_control.nodes.stack_clock import StackClock
+        self.clock = StackClock(self.nodes, self.motor_sim)
         # One SingleThreadedExecutor: rclpy 7.1.6's EventsExecutor stalls when other
         # threads publish, and here the CAN reader thread publishes (docs/drive_bridge.md).
         self.executor = SingleThreadedExecutor()

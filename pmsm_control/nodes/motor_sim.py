@@ -130,6 +130,9 @@ class MotorSim(Node):
         steady_timer(self, 1.0, self._publish_diagnostics)
         self._clock_pub = None
         self._clock_k = -1
+        # called with t_k [ns] where /clock is published, before it: the nodes composed
+        # with this one take the simulated time from here (nodes/stack_clock.py)
+        self.clock_listeners: list = []
         if self.mode == 'lockstep' and sim.publish_clock:
             from rosgraph_msgs.msg import Clock
             self._clock_bytes = ClockBytes(self.Ts)
@@ -299,6 +302,8 @@ class MotorSim(Node):
                 if self._clock_pub is not None and self.inverter.k != self._clock_k:
                     # the simulation is at t_k: the clock first, then whatever happens at t_k
                     self._clock_k = self.inverter.k
+                    for listener in self.clock_listeners:
+                        listener(self._clock_k * self._clock_bytes.period_ns)
                     self._clock_pub.publish(self._clock_bytes(self._clock_k))
                 if self._gated():
                     self._hold()
@@ -441,6 +446,11 @@ class MotorSim(Node):
         the period being served, or kept from a hold)."""
         inv = self.inverter
         return inv.state != DriveState.ENABLED or inv.disable_pending or self._deferred_disable
+
+    @property
+    def publishes_clock(self) -> bool:
+        """Whether this node publishes /clock (lockstep with ``publish_clock``)."""
+        return self._clock_pub is not None
 
     def start(self) -> None:
         """Start the inverter clock (the node's own thread)."""
