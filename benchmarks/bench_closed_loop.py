@@ -31,8 +31,10 @@ One invocation measures, in this order and on this machine:
    intra-process path (--loop messages: how drive_stack wired the loop before the
    core; target: the default >= 2x it), the same two unpinned (--cpu none: on a
    machine whose other work shares the pinned CPU, the pinned figures say more about
-   that work than about the loop) and one process per node over python-can-remote
-   (--transport remote).
+   that work than about the loop), one process per node over python-can-remote
+   (--transport remote), and the default wiring on the wall clock (--sim-clock off:
+   no /clock, no use_sim_time), whose ratio to the default is what simulated time
+   costs the loop.
 
 Absolute times depend on the machine and its load (the figures say how loaded it
 was); the ratios to the baseline are what carries over.
@@ -248,7 +250,9 @@ def main() -> int:
                                  ('drive_stack, pinned, loop messages (baseline)',
                                   ('--cpu', cpu, '--loop', 'messages')),
                                  ('one process per node, python-can-remote',
-                                  ('--transport', 'remote'))):
+                                  ('--transport', 'remote')),
+                                 ('drive_stack, unpinned, /clock off (baseline)',
+                                  ('--sim-clock', 'off'))):
                 name = 'bench_lockstep_' + str(len(rates))
                 ls = closed_loop(tmp, 'lockstep', args.lockstep_duration, name, *extra)
                 s = ls['motor_sim']
@@ -266,6 +270,8 @@ def main() -> int:
             r = list(rates.values())
             print(f'lockstep  direct loop / loop messages: unpinned {r[0] / r[1]:.2f} x, '
                   f'pinned {r[2] / r[3]:.2f} x (target >= 2)')
+            print(f'lockstep  simulated time / wall clock (/clock on vs off, unpinned): '
+                  f'{r[0] / r[5]:.2f} x (the price of /clock; 1 = none)')
     print(f'load average after: {os.getloadavg()[0]:.2f}')
     return 0
 
