@@ -14,6 +14,7 @@ motor_sim:
     mode: realtime  # realtime (fixed-rate clock) or lockstep (one period per command) (read-only)
     status_period: 0.01  # [s] DriveStatus interval (also sent on every change); >= control_period (read-only)
     load_torque: 0.0  # [N m] load torque T_L (also settable on /load_torque)
+    load_interlock: false  # the load torque acts only while the power stage is ENABLED (a dynamometer interlocked with the drive's ready signal); false: an active load that also drives a coasting rotor (read-only)
     true_state_batch: 50  # rows per /motor_sim/true_state message (0: not published) (read-only)
     stats_file: ''  # JSON file written at exit with the run figures; empty: none (read-only)
     publish_clock: true  # lockstep: publish /clock (rosgraph_msgs/Clock) at t = k Ts, the simulated time that nodes with use_sim_time follow; real time: never (read-only)

@@ -277,6 +277,26 @@ def test_realtime_applies_commands_with_their_arrival_offset_and_counts_overruns
     assert loop.missed == 1 and inv.k == 3 and bus.sent[-1].k == 3
 
 
+def test_load_interlock_lets_go_of_a_coasting_rotor():
+    """load_interlock: T_L acts only while ENABLED; off (default) it also drives the
+    rotor with the gates off, as an active load does."""
+    def coast(interlock):
+        inv = make()
+        inv.load_interlock = interlock
+        inv.load_torque = -5.0                 # drives the rotor forward
+        run_enabled(inv, 0.0, 0.0, 3)
+        w_on = inv.x[2]
+        inv.command(0.0, 0.0, False)
+        for _ in range(20):
+            inv.advance()
+        return inv, w_on
+    held, w_on = coast(True)
+    assert w_on > 0.0 and held.state == DISABLED and held.load_applied == 0.0
+    assert held.x[2] <= w_on                   # only friction acts: it slows
+    free, w_on = coast(False)
+    assert free.load_applied == -5.0 and free.x[2] > w_on + 20 * 1e-3 * 5.0 / MOTOR.J / 2
+
+
 def test_warm_up_leaves_the_state_untouched():
     inv = make()
     inv.command(1.0, 5.0, True)

@@ -67,6 +67,10 @@ is the plant's true state (motor_sim's /motor_sim/true_state). The ideal drive
 measures the true state and runs ``pmsm_step``, exactly as before the drive model.
 The cogging and friction of the drive's mechanics act with the gates on only
 (``coast_step`` knows the motor file's B).
+
+The load torque T_L is an active torque (a dynamometer) that acts whatever the
+gates do; with ``load_interlock`` set it acts only while ENABLED, as a bench
+dynamometer interlocked with the drive's ready signal lets go of a coasting rotor.
 """
 from __future__ import annotations
 
@@ -259,6 +263,7 @@ class Inverter:
         self.settings = settings
         self.limits = limits
         self.load_torque = 0.0
+        self.load_interlock = False       # True: T_L acts only while ENABLED (a bench dynamometer)
         self.x = np.zeros(4, dtype=np.float64)
         self.set_motor(motor)
         self.xq: np.ndarray | None = None     # the real drive's state (None: ideal)
@@ -395,17 +400,18 @@ class Inverter:
                 self._take(u_d, u_q, enable, tag)
             # one compiled call up to the next command (or the trip, or the period end)
             stop = min(self._pending[0][0], n) if self._pending else n
-            self.load_applied = self.load_torque
+            self.load_applied = T_L = self.load_torque if (
+                self.state == ENABLED or not self.load_interlock) else 0.0
             j0, tag = j, self._tag
             if real:
                 j, tripped, u_d, u_q = run_drive_pieces(
                     self.x, self.p, self.q, self.xq, self.pq, self.state == ENABLED,
-                    self.u[0], self.u[1], self.load_torque, self.k, s.pwm_period, j, stop,
+                    self.u[0], self.u[1], T_L, self.k, s.pwm_period, j, stop,
                     s.i_trip)
             else:
                 j, tripped, u_d, u_q = run_pieces(self.x, self.p, self.q,
                                                   self.state == ENABLED, self.u[0], self.u[1],
-                                                  self.load_torque, s.pwm_period, j, stop,
+                                                  T_L, s.pwm_period, j, stop,
                                                   s.i_trip)
             held[tag] = held.pop(tag, 0) + j - j0
             self.u_applied = (u_d, u_q)

@@ -93,6 +93,7 @@ class MotorSim(Node):
         self.inverter = Inverter(self._true_motor(self._scales), self.limits, settings,
                                  cfg.drive)
         self.inverter.load_torque = sim.load_torque
+        self.inverter.load_interlock = sim.load_interlock
         self.inverter.warm_up()       # numba before the clock starts, not in its first period
         self.count = dict(invalid_frames=0, other_frames=0, error_frames=0,
                           command_duplicate=0, command_stale=0, status_frames=0)

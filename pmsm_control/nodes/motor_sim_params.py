@@ -51,6 +51,7 @@ class SimSettings:
     mode: str = field(default='realtime', metadata={'choices': MODES})  # realtime (fixed-rate clock) or lockstep (one period per command)
     status_period: float = field(default=0.01, metadata=param_range(1.0e-5, 10.0))  # [s] DriveStatus interval (also sent on every change); >= control_period
     load_torque: float = field(default=0.0, metadata=param_range(-1.0e3, 1.0e3))  # [N m] load torque T_L (also settable on /load_torque)
+    load_interlock: bool = False  # the load torque acts only while the power stage is ENABLED (a dynamometer interlocked with the drive's ready signal); false: an active load that also drives a coasting rotor
     true_state_batch: int = field(default=50, metadata=param_range(0, 100_000, 1))  # rows per /motor_sim/true_state message (0: not published)
     stats_file: str = ''  # JSON file written at exit with the run figures; empty: none
     publish_clock: bool = True  # lockstep: publish /clock (rosgraph_msgs/Clock) at t = k Ts, the simulated time that nodes with use_sim_time follow; real time: never

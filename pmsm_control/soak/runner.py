@@ -195,6 +195,7 @@ class Soak:
         self.stopped: set[str] = set()             # SIGSTOPped now
         self.ev = Events()
         self.notes: list[str] = []
+        self._refusal: tuple | None = None         # (first t, message, last t) of ~/clear_faults
         self.segments: list[dict] = []             # recorder logs
         self.operator_results: list[dict] = []
         self.bus_stats: list[dict] = []
@@ -261,6 +262,10 @@ class Soak:
         sim = {**bus, 'mode': 'realtime', 'control_period': tm.Ts, 'apply_at': 'next_period',
                'watchdog_timeout': tm.inverter_watchdog, 'motor_file': str(self.motor_file),
                'load_torque': 0.0, 'true_state_batch': 10,
+               # the bench's interlock: the dynamometer holds no torque while the drive
+               # is not running (an active load would spin a coasting rotor past the
+               # speed the drive can catch it at), exact to the PWM update
+               'load_interlock': True,
                'stats_file': str((self.out / 'motor_sim_stats.json').resolve())}
         bridge = {**bus, 'command_timeout': tm.command_timeout,
                   'feedback_timeout': tm.feedback_timeout}
@@ -402,11 +407,6 @@ class Soak:
             overload = [self.live[i]['torque'] for i in self.live
                         if plan.faults[i].kind == 'overload']
             ld = overload[-1] if overload else value_at(plan.loads, t)
-            # the bench's interlock: the dynamometer holds no torque while the drive is
-            # not running (an active load would spin a coasting rotor backwards past
-            # its back-EMF limit, where neither a real motor nor the simulator goes)
-            if op.state != 1:
-                ld = 0.0
             flood_active = sum(1 for i in self.live if plan.faults[i].kind == 'setpoint_flood')
             if sp != setpoint:
                 setpoint = sp
@@ -465,9 +465,12 @@ class Soak:
                 if fut is None or t - t_ask > 5.0:
                     clear_fut = None
                 elif fut.done():
-                    if fut.result().success:
+                    res = fut.result()
+                    if res.success:
                         self.ev.clears.append(t_ask)
                         op.bridge['fault_latched'] = 'none'    # until its next report
+                    else:
+                        self._clear_refused(t_ask, res.message)
                     clear_fut = None
             # faults ------------------------------------------------------------------
             while pending and pending[0][0] <= t:
@@ -479,6 +482,7 @@ class Soak:
             self._probe(probes)
             self._alive_check_run()
             time.sleep(0.005)
+        self._clear_refused(math.inf, '')          # the last spell of refusals, if any
 
     # -- faults ------------------------------------------------------------------------
     def _fault_start(self, i: int) -> None:
@@ -552,6 +556,18 @@ class Soak:
             st['torque'] = math.copysign(f.params['torque'],
                                          value_at(self.plan.setpoints, self.now()))
         self.live[i] = st
+
+    def _clear_refused(self, t: float, message: str) -> None:
+        """Note a refused ~/clear_faults: the first of a spell of the same answer (the
+        operator asks again every 0.3 s), with how long the spell has lasted so far."""
+        last = self._refusal
+        if last is not None and last[1] == message and t - last[2] < 1.0 and message:
+            self._refusal = (last[0], message, t)
+            return
+        if last is not None:
+            self.notes.append(f'~/clear_faults refused from {last[0]:.2f} s to '
+                              f'{last[2]:.2f} s: {last[1]}')
+        self._refusal = (t, message, t)
 
     def _fault_step(self, i: int) -> None:
         f, st, t = self.plan.faults[i], self.live[i], self.now()
