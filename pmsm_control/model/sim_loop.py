@@ -15,7 +15,9 @@ with its arrival offset, where it takes effect at the next PWM update. At the
 deadline it integrates the period and sends sample k + 1. A wake-up later than one
 whole period past its deadline means periods were missed: they are integrated
 (the plant does not stop) but their feedback is never sent, and ``missed`` counts
-them. ``latencies`` collects, per answered sample, the time from sending its
+them. An enabling command answering a sample more than the inverter's
+``max_command_age`` periods old is refused (``too_old``, model/inverter.py).
+``latencies`` collects, per answered sample, the time from sending its
 feedback to receiving the command that answers it.
 
 Lockstep (``LockstepLoop``): one period per command, as fast as the loop allows,
@@ -164,6 +166,7 @@ class RealtimeLoop(_Loop):
         super().__init__(inverter, send, receive, now, on_period)
         self.Ts = inverter.settings.Ts
         self.missed = 0                    # periods whose feedback could not be sent in time
+        self.too_old = 0                   # enabling commands refused: answering a sample too old
         self.lateness: list[float] = []    # wake-up after each deadline [s]
         self._t_k = math.nan               # monotonic time of the current sample
 
@@ -185,7 +188,12 @@ class RealtimeLoop(_Loop):
             if cmd is not None:
                 self._latency(cmd)
                 # answering an older sample than the one sent at t_k: it missed its latch
-                late = cmd.answers != self.inverter.k % COUNTER_MODULO
+                age = (self.inverter.k - cmd.answers) % COUNTER_MODULO
+                limit = self.inverter.settings.max_command_age
+                if cmd.enable and limit and age > limit:
+                    self.too_old += 1          # model/inverter.py, command age
+                    continue
+                late = age != 0
                 self.inverter.command(cmd.u_d, cmd.u_q, cmd.enable, at=cmd.arrival - self._t_k,
                                       late=late, tag=cmd.counter)
         late = self.now() - deadline

@@ -409,7 +409,8 @@ class MotorSim(Node):
             recent = loop.lateness[-window:] if window else loop.lateness
             late = np.asarray(recent) if recent else np.array([math.nan])
             late_p50, late_p99 = np.percentile(late, [50, 99])
-            out.update(missed=loop.missed, lateness_p50_s=float(late_p50),
+            out.update(missed=loop.missed, too_old_commands=loop.too_old,
+                       lateness_p50_s=float(late_p50),
                        lateness_p99_s=float(late_p99),
                        lateness_max_s=float(np.max(late)))
             if window is None and recent:
