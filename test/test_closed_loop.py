@@ -107,7 +107,8 @@ def test_lockstep_loop_reproduces_the_offline_simulator(ros_env, tmp_path, trans
     assert doc['transport'] == transport
     assert doc['computation_delay'] == (1 if scenario.endswith('_delayed') else 0)
     assert set(doc['exit_codes']) == PROCESSES[transport]
-    assert all(code == 0 for code in doc['exit_codes'].values()), doc['exit_codes']
+    assert all(code == 0 for code in doc['exit_codes'].values()), \
+        (json.dumps(doc['exit_codes']), r.stderr[-3000:])
     bags = list((out / 'log').glob('*.mcap'))
     assert bags and (out / 'log' / 'metadata.yaml').exists()
     from rosbags.highlevel import AnyReader
