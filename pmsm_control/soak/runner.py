@@ -102,6 +102,7 @@ class Operator:
         self.batches: list[tuple[float, np.ndarray]] = []      # (received, rows)
         self.node.create_subscription(Float64MultiArray, TRUE_STATE_TOPIC, self._on_rows, deep)
         self.state = 0                                        # the drive's, latest row
+        self.omega = 0.0                                      # the rotor's, latest row [rad/s]
         self.bridge: dict[str, str] = {}
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
         self.srv = {name: self.node.create_client(Trigger, f'/drive_bridge/{name}')
@@ -130,6 +131,7 @@ class Operator:
             self.batches.append((now, rows))
             if len(rows):
                 self.state = int(rows[-1, 9])
+                self.omega = float(rows[-1, 2])
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
@@ -406,7 +408,11 @@ class Soak:
             sp = value_at(plan.setpoints, t)
             overload = [self.live[i]['torque'] for i in self.live
                         if plan.faults[i].kind == 'overload']
-            ld = overload[-1] if overload else value_at(plan.loads, t)
+            # an overload brakes the rotor whichever way it turns (a drag or a jam, not
+            # an active load: one that drives the rotor this hard takes it past the
+            # speed the voltage circle holds, docs/soak.md "Limits")
+            ld = math.copysign(overload[-1], op.omega or sp) if overload else \
+                value_at(plan.loads, t)
             flood_active = sum(1 for i in self.live if plan.faults[i].kind == 'setpoint_flood')
             if sp != setpoint:
                 setpoint = sp
@@ -552,9 +558,7 @@ class Soak:
             st.update(child=self._start(f'{k}_{i}', argv), result=res)
             self.expected_exit.add(f'{k}_{i}')
         elif k == 'overload':
-            # against the rotation the scenario asks for now (T_L > 0 brakes omega > 0)
-            st['torque'] = math.copysign(f.params['torque'],
-                                         value_at(self.plan.setpoints, self.now()))
+            st['torque'] = f.params['torque']        # N m, against the rotation (run loop)
         self.live[i] = st
 
     def _clear_refused(self, t: float, message: str) -> None:

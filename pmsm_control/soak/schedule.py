@@ -134,9 +134,9 @@ def _params(kind: str, rng: random.Random, *, peak_torque: float, stop_min: floa
     if kind == 'bus_restart':
         return {'signal': rng.choice(('SIGKILL', 'SIGTERM'))}
     if kind == 'overload':
-        # a magnitude: the runner applies it against the rotation (a drag or a jam; an
-        # overhauling load this large drives the rotor past the speed the voltage
-        # circle holds, docs/soak.md "Limits")
+        # a magnitude: the runner applies it against the rotation, following the rotor
+        # (a drag or a jam; an overhauling load this large drives the rotor past the
+        # speed the voltage circle holds, docs/soak.md "Limits")
         return {'torque': 0.5 * peak_torque * rng.uniform(1.2, 1.9)}
     if kind == 'stop_controller':
         return {'min_duration': stop_min}
