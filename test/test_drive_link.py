@@ -315,3 +315,34 @@ def test_held_drive_answers_each_sample_with_a_disable_and_faults_latch(manual):
     send(inv, proto.encode_status(8, FAULT, 0b1, 300.0))      # taken after the edge: new
     wait_for(lambda: link.fault_latched is not None, 5, what='the fault latched again')
     assert link.counters['faults_latched'] == 2
+
+
+def test_a_clear_overtaken_by_a_hold_latches_the_fault_again(manual):
+    """~/clear_faults, then a command timeout before any enabling command carried the
+    clear to the drive: the drive, still in FAULT, never reports the DISABLED the
+    bridge now waits for; the FAULT latches again (reported, and cleared by a new
+    ~/clear_faults) instead of a drive held in FAULT that the bridge calls unlatched."""
+    link, inv, samples, clock = manual
+    feed(inv, 0)
+    wait_for(lambda: samples, 5, what='first sample')
+    link.set_forwarding(True)
+    assert link.command(0, 1.0, 2.0, True) is None
+    send(inv, proto.encode_status(1, FAULT, 0b100000, 300.0))     # command_timeout trip
+    for f in proto.encode_sample(1, 1.0, 0.5, 0.0, 0.0):
+        send(inv, f)
+    wait_for(lambda: link.fault_latched is not None, 5, what='the fault latched')
+    assert link.command(1, 1.0, 2.0, True) is None                 # held: keeps commands fresh
+    ok, why = link.clear_faults()
+    assert ok and link.fault_latched is None
+    clock.t += 0.06                          # > command_timeout: no command since the clear
+    link.check_watchdogs()
+    assert link.command_timed_out and link.confirm_disabled
+    send(inv, proto.encode_status(2, FAULT, 0b100000, 300.0))     # still FAULT
+    wait_for(lambda: link.fault_latched is not None, 5, what='the fault latched again')
+    assert link.counters['faults_latched'] == 2
+    assert link.health()[1].startswith('drive FAULT: command_timeout')
+    feed(inv, 3, status=False)
+    wait_for(lambda: len(samples) == 3, 5, what='sample 3')
+    assert link.command(3, 1.0, 2.0, True) is None                 # answered disabled
+    ok, why = link.clear_faults()                                  # a new clear works
+    assert ok and 'command_timeout cleared' in why, why

@@ -516,10 +516,16 @@ class DriveLink:
             # until the enabling command that clears it has reached the inverter: a
             # status taken after that command's sample, once a command_timeout has
             # passed since it went out (the inverter's answer to it may lag by periods).
+            # A clear that a hold overtook before any enabling command carried it out
+            # (a lost bus, a command timeout or the controller's own enable 0 since:
+            # confirm_disabled, a wait for a DISABLED status that a faulted drive never
+            # sends) is abandoned: the FAULT latches again and asks for a new clear,
+            # instead of a drive held in FAULT that the bridge reports unlatched.
             c = self._clearing
-            if c is None or (c[0] >= 0 and
-                             counter_delta(status.counter, self._rx[c[0] % _RING][1]) > 0
-                             and self._clock() - c[1] >= self.config.command_timeout):
+            if c is None or (c[0] < 0 and self.confirm_disabled) or (
+                    c[0] >= 0 and
+                    counter_delta(status.counter, self._rx[c[0] % _RING][1]) > 0
+                    and self._clock() - c[1] >= self.config.command_timeout):
                 self.fault_latched = Fault(status.faults)
                 self._clearing = None
                 self.counters['faults_latched'] += 1
