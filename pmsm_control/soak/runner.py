@@ -406,13 +406,19 @@ class Soak:
                 break
             # scenario ----------------------------------------------------------------
             sp = value_at(plan.setpoints, t)
-            overload = [self.live[i]['torque'] for i in self.live
-                        if plan.faults[i].kind == 'overload']
-            # an overload brakes the rotor whichever way it turns (a drag or a jam, not
-            # an active load: one that drives the rotor this hard takes it past the
-            # speed the voltage circle holds, docs/soak.md "Limits")
-            ld = math.copysign(overload[-1], op.omega or sp) if overload else \
-                value_at(plan.loads, t)
+            # an overload brakes the rotor: against the rotation it found, and let go
+            # once the rotor stalls (its speed through zero), as a dynamometer's stall
+            # stop does: a load this large that drove the rotor would take it past
+            # the speed the voltage circle holds (docs/soak.md "Limits")
+            overload = []
+            for i in self.live:
+                st = self.live[i]
+                if plan.faults[i].kind == 'overload' and not st.get('released'):
+                    if op.omega * st['torque'] < 0.0:
+                        st['released'] = self.records[i]['released'] = t
+                    else:
+                        overload.append(st['torque'])
+            ld = overload[-1] if overload else value_at(plan.loads, t)
             flood_active = sum(1 for i in self.live if plan.faults[i].kind == 'setpoint_flood')
             if sp != setpoint:
                 setpoint = sp
@@ -558,7 +564,9 @@ class Soak:
             st.update(child=self._start(f'{k}_{i}', argv), result=res)
             self.expected_exit.add(f'{k}_{i}')
         elif k == 'overload':
-            st['torque'] = f.params['torque']        # N m, against the rotation (run loop)
+            # N m, against the rotation now (T_L > 0 brakes omega > 0)
+            st['torque'] = math.copysign(f.params['torque'],
+                                         self.op.omega or value_at(self.plan.setpoints, t))
         self.live[i] = st
 
     def _clear_refused(self, t: float, message: str) -> None:
