@@ -26,7 +26,7 @@ motor_sim:
     apply_at: next_pwm  # when a command acts: next_pwm (first PWM update after it arrives) or next_period (start of the next control period: exactly one period of delay, a synchronous drive) (read-only)
     latch_miss: 0.0  # probability per period that the update at the period's start misses the enabling commands due then (they act one period later unless superseded; the period repeats the held command); 0: never (read-only)
     latch_miss_seed: 0  # seed of the latch misses (the same seed misses the same periods) (read-only)
-    max_command_age: 4  # [periods] an enabling command answering a sample more than this many periods before the newest one is refused (computed from a state that is gone; it does not feed the watchdog); 0: off. Real-time clock only (read-only)
+    max_command_age: 4  # [periods] an enabling command answering a sample more than this many periods before the newest one does not turn the gates on (its catch voltage was computed from a rotor state that is gone); 0: off. Real-time clock only (read-only)
     plant:
       R_s_scale: 1.0  # factor on the true plant's R_s
       L_d_scale: 1.0  # factor on the true plant's L_d

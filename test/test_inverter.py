@@ -375,10 +375,10 @@ def test_realtime_loop_marks_an_answer_to_an_older_sample_late():
 
 def test_realtime_loop_refuses_an_enable_answering_a_sample_too_old():
     """max_command_age: an enable answering a sample more than that many periods old
-    is refused and does not feed the watchdog, which then trips the drive; a disable
-    that old still acts; 0 turns the check off."""
-    def run(max_age, behind, enable=True, periods=20):
-        # on time for 5 periods, then every answer ``behind`` periods old
+    does not turn the gates on (and does not feed the watchdog); with the gates on a
+    late command is taken; a disable that old acts; 0 turns the check off."""
+    def run(max_age, behind, on_time=0, enable=True, periods=20):
+        # on time for ``on_time`` periods, then every answer ``behind`` periods old
         inv = make(max_command_age=max_age, watchdog_timeout=5e-3)
         t = [0.0]
         queue = []
@@ -392,17 +392,19 @@ def test_realtime_loop_refuses_an_enable_answering_a_sample_too_old():
         loop.start()
         for _ in range(periods):
             k = inv.k
-            lag = 0 if k < 5 else behind
-            queue.append(ReceivedCommand((k - lag) % 256, 0.0, 5.0, enable or k < 5, t[0]))
+            lag = 0 if k < on_time else behind
+            if k >= lag:
+                queue.append(ReceivedCommand(k - lag, 0.0, 5.0, enable or k < on_time, t[0]))
             loop.period()
         return inv, loop
 
-    inv, loop = run(4, 4)                          # 4 periods old: still taken
+    inv, loop = run(4, 4)                          # 4 periods old: enables
     assert loop.too_old == 0 and inv.state == ENABLED
-    inv, loop = run(4, 5)                          # 5: refused, the watchdog trips
-    assert loop.too_old == 15 and inv.commands == 5
-    assert inv.state == FAULT and inv.faults == COMMAND_TIMEOUT
+    inv, loop = run(4, 5)                          # 5: the gates stay off
+    assert loop.too_old == 15 and inv.commands == 0 and inv.state == DISABLED
+    inv, loop = run(4, 5, on_time=5)               # enabled on time, then late: taken
+    assert loop.too_old == 0 and inv.state == ENABLED and inv.commands == 20
     inv, loop = run(0, 5)                          # the check off
     assert loop.too_old == 0 and inv.state == ENABLED
-    inv, loop = run(4, 5, enable=False)            # a disable is never refused
+    inv, loop = run(4, 5, on_time=5, enable=False)  # a disable is never refused
     assert loop.too_old == 0 and inv.commands == 20 and inv.state == DISABLED

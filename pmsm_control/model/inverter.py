@@ -35,15 +35,15 @@ Command timing, ``InverterSettings.apply_at``:
   turning the gates off does not wait.
 
 Command age (``max_command_age``, real-time clock): every command names the sample
-it answers; an enabling command answering a sample more than ``max_command_age``
-periods before the newest one was computed from a state that is gone (a rotor
-that has since reversed, a current the law no longer sees) and is refused: the
-drive holds what it has, and a controller whose answers stay that late stops
-feeding the watchdog, which disables the drive (``command_timeout``) instead of
-letting a delayed loop run the machine into an overcurrent. A disable is never
-refused. Measured in the seed-7 soak at 2 ms (docs/soak.md): an enable answering
-a sample 16 periods old, computed at -30 rad/s and applied at +23 rad/s, tripped
-the drive at once.
+it answers. An enabling command answering a sample more than ``max_command_age``
+periods before the newest one does not turn the gates on: a drive being enabled
+(after a disable or a fault) takes the voltage that catches the rotor at the
+speed of the sample it answers, and a rotor that has since reversed makes that a
+short circuit. Measured in the seed-7 soak at 2 ms (docs/soak.md): an enable
+answering a sample 16 periods old, computed at -30 rad/s and applied at +23 rad/s,
+tripped the drive on overcurrent at once. It is refused and does not feed the
+watchdog; with the gates on, a late command is still the newest the drive has and
+is taken. A disable is never refused.
 
 Which command acted (``applied``): every command carries a ``tag`` (motor_sim: the
 DriveCommand's own counter); after each period the inverter reports the tag of the
@@ -132,7 +132,7 @@ class InverterSettings:
     apply_at: str = field(default='next_pwm', metadata={'choices': APPLY_AT})  # when a command acts: next_pwm (first PWM update after it arrives) or next_period (start of the next control period: exactly one period of delay, a synchronous drive)
     latch_miss: float = field(default=0.0, metadata=param_range(0.0, 1.0))  # probability per period that the update at the period's start misses the enabling commands due then (they act one period later unless superseded; the period repeats the held command); 0: never
     latch_miss_seed: int = field(default=0, metadata=param_range(0, 2**31 - 1, 1))  # seed of the latch misses (the same seed misses the same periods)
-    max_command_age: int = field(default=4, metadata=param_range(0, 127, 1))  # [periods] an enabling command answering a sample more than this many periods before the newest one is refused (computed from a state that is gone; it does not feed the watchdog); 0: off. Real-time clock only
+    max_command_age: int = field(default=4, metadata=param_range(0, 127, 1))  # [periods] an enabling command answering a sample more than this many periods before the newest one does not turn the gates on (its catch voltage was computed from a rotor state that is gone); 0: off. Real-time clock only
 
     def validate(self, prefix: str = '') -> None:
         check_number(f'{prefix}control_period', self.Ts, minimum=0.0, strict=True)

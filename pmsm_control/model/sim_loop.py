@@ -16,7 +16,8 @@ deadline it integrates the period and sends sample k + 1. A wake-up later than o
 whole period past its deadline means periods were missed: they are integrated
 (the plant does not stop) but their feedback is never sent, and ``missed`` counts
 them. An enabling command answering a sample more than the inverter's
-``max_command_age`` periods old is refused (``too_old``, model/inverter.py).
+``max_command_age`` periods old does not enable a drive whose gates are off
+(``too_old``, model/inverter.py).
 ``latencies`` collects, per answered sample, the time from sending its
 feedback to receiving the command that answers it.
 
@@ -190,7 +191,7 @@ class RealtimeLoop(_Loop):
                 # answering an older sample than the one sent at t_k: it missed its latch
                 age = (self.inverter.k - cmd.answers) % COUNTER_MODULO
                 limit = self.inverter.settings.max_command_age
-                if cmd.enable and limit and age > limit:
+                if cmd.enable and limit and age > limit and not self.inverter.gates_on:
                     self.too_old += 1          # model/inverter.py, command age
                     continue
                 late = age != 0
