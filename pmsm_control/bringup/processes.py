@@ -62,8 +62,14 @@ except (OSError, AttributeError):
     _PRCTL = None
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
-    _PRCTL(1, int(signal.SIGTERM))   # PR_SET_PDEATHSIG
+def _child_setup() -> None:  # pragma: no cover - runs in the child before exec
+    # SIGINT (what stop() sends) acts even where the bring-up itself runs with it
+    # ignored: a shell starts a background job (`cmd &`) so, and a child inherits
+    # that; a node that installs no handler of its own (the CAN server) then ignored
+    # stop()'s SIGINT and was SIGKILLed 10 s later
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    if _PRCTL:
+        _PRCTL(1, int(signal.SIGTERM))   # PR_SET_PDEATHSIG: die with the bring-up
 
 
 class Child:
@@ -78,7 +84,7 @@ class Child:
             self.popen = subprocess.Popen(argv, env=env, stdout=self._log,
                                           stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                           start_new_session=True,
-                                          preexec_fn=_die_with_parent if _PRCTL else None)
+                                          preexec_fn=_child_setup)
         except OSError as exc:
             self._log.close()
             raise BringupError(f'{name}: cannot start {argv[0]} ({exc.strerror})') from None
