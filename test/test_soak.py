@@ -117,6 +117,11 @@ def test_checker_sees_a_command_applied_after_a_fault_or_disable():
     assert _invariants(res) == ['no_command_after_disable']
     assert check(tr, _events(clears=[2.9]), SPEC)['violations'] == []
     tr = _trace()
+    tr[:10, COLS['state']] = 2                # FAULT from before the first row (bring-up)
+    t0 = tr[0, COLS['run_t']]
+    assert check(tr, _events(clears=[t0 - 0.001]), SPEC)['violations'] == []
+    assert _invariants(check(tr, _events(), SPEC)) == ['no_command_after_disable']
+    tr = _trace()
     tr[2000:2200, COLS['state']] = 0          # ~/disable at 4 s acts, but ENABLED at 4.4 s
     res = check(tr, _events(disables=[(3.999, 5.0)]), SPEC)
     assert _invariants(res) == ['no_command_after_disable']

@@ -142,7 +142,9 @@ def check(trace: np.ndarray, events: Events, spec: Spec) -> dict:
                 disabled_at=float(t[later[0]]), enable_asked_at=float(t_en))
     clears = np.sort(np.asarray(events.clears, dtype=float))
     for a, _ in _episodes(state == FAULT):
-        j = np.searchsorted(clears, t[a])
+        # a FAULT in the first row began before the trace (at the bring-up): a clear
+        # asked before that row is the one that ends it
+        j = 0 if a == 0 else np.searchsorted(clears, t[a])
         t_clear = clears[j] if j < len(clears) else math.inf
         sel = (t >= t[a]) & (t < t_clear)
         n += int(sel.sum())
