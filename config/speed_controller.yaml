@@ -11,6 +11,7 @@ speed_controller:
     transfer_tau: 0.02  # [s] decay time of the bumpless-transfer offset (0: none)
     publish_observed: true  # publish /speed, /iq, /id, /d1_hat per sample and, composed with the bridge (drive_stack), /drive/command for observers; false: not published (recorders see none of them; the loop is the same)
     delay_compensation: auto  # one-step predictor (control/delay.py): auto (where the drive's reports of the command it applied show one period of delay), true (always: a drive that applies each command from the next period), false (never)
+    max_command_lag: 0  # [periods] the drive reports the command it applied: when it lags the sample it answered by more than this in 3 samples in a row, answer enable=0 until a sample reports it back within (the loop's dead time is then beyond what the predictor compensates); 0: off
     joint_name: motor  # the rotor's name in /joint_states (sensor_msgs/JointState: unwrapped mechanical angle, speed, estimated torque; control/joint_state.py)
     motor:
       R_s: 0.92  # stator phase resistance [Ohm]

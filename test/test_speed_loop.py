@@ -5,7 +5,7 @@ import math
 import pytest
 
 from pmsm_control.control.speed_controller_params import build_config
-from pmsm_control.control.speed_loop import SpeedLoop
+from pmsm_control.control.speed_loop import LAG_HOLD, SpeedLoop
 from pmsm_control.drive_interface import NO_FAULT, DriveFeedback, DriveState, Fault
 from pmsm_control.model.pmsm import PMSM
 
@@ -127,6 +127,35 @@ def test_a_spinning_rotor_is_caught_without_a_current_spike():
     assert inv.state == ENABLED and inv.trips == 0 and peak < 0.5 * limits.i_trip
     shorted, _ = enable_on_turning_rotor((0.0, 0.0))      # the old answer: zero voltage
     assert shorted.trips >= 1
+
+
+def test_a_drive_applying_commands_too_late_is_held_off():
+    """max_command_lag: the drive's report of the command it applied lags the sample
+    by more than the bound in 3 samples in a row -> enable=0 until a report is back
+    within it; one late sample (a missed latch) is not enough; 0: off."""
+    def run(limit, lags, state=DriveState.ENABLED):
+        loop, events, _ = make(max_command_lag=limit)
+        out = []
+        for k, lag in enumerate(lags, start=100):
+            fb = feedback(k, state=state, applied=k - 1 - lag)
+            out.append(loop.update(fb, 0.0).enable)
+        return out, loop, events
+    out, loop, events = run(4, [1, 6, 1, 6, 6, 6, 6, 1, 1])
+    assert out == [True, True, True, True, True, False, False, True, True]
+    assert loop.count['lag_holds'] == 2
+    assert any(key == 'lag_holds' for _, _, key in events)
+    # gates off (no report, applied -1): held LAG_HOLD samples, then enabled to probe
+    loop, _, _ = make(max_command_lag=4)
+    got = [loop.update(feedback(k, applied=k - 7), 0.0).enable for k in range(100, 103)]
+    assert got == [True, True, False]
+    got = [loop.update(feedback(k, state=DriveState.DISABLED, applied=-1), 0.0).enable
+           for k in range(103, 103 + LAG_HOLD + 1)]
+    assert not any(got[:LAG_HOLD - 1]) and got[-1]
+    out, _, _ = run(0, [1, 6, 6, 6, 6])                       # off
+    assert out == [True] * 5
+    # held off whatever the drive's state: a disabled drive is not re-enabled
+    out, _, _ = run(4, [9, 9, 9, 9, 1], state=DriveState.DISABLED)
+    assert out == [True, True, False, False, True]
 
 
 def test_stale_state_disables_then_the_next_sample_restarts():

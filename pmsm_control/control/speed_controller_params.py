@@ -54,6 +54,7 @@ class LoopSettings:
     transfer_tau: float = field(default=0.02, metadata=_range(0.0, 10.0))  # [s] decay time of the bumpless-transfer offset (0: none)
     publish_observed: bool = True  # publish /speed, /iq, /id, /d1_hat per sample and, composed with the bridge (drive_stack), /drive/command for observers; false: not published (recorders see none of them; the loop is the same)
     delay_compensation: str = field(default='auto', metadata={'choices': DELAY_MODES, 'bool': True})  # one-step predictor (control/delay.py): auto (where the drive's reports of the command it applied show one period of delay), true (always: a drive that applies each command from the next period), false (never)
+    max_command_lag: int = field(default=0, metadata=_range(0, 255, 1))  # [periods] the drive reports the command it applied: when it lags the sample it answered by more than this in 3 samples in a row, answer enable=0 until a sample reports it back within (the loop's dead time is then beyond what the predictor compensates); 0: off
     joint_name: str = 'motor'  # the rotor's name in /joint_states (sensor_msgs/JointState: unwrapped mechanical angle, speed, estimated torque; control/joint_state.py)
 
     def validate(self, prefix: str = '') -> None:

@@ -32,7 +32,11 @@ and writes the returned ``DriveCommand`` to the drive. What the loop decides:
 - faults: a non-finite measurement is answered with zero voltage, enable off;
 - applied command: the sample's ``applied`` (which command the drive ran on over the
   period just measured) goes to the law as the lag L = seq - 1 - applied, which
-  ``delay_compensation: auto`` uses (control/delay.py).
+  ``delay_compensation: auto`` uses (control/delay.py); with ``max_command_lag`` set,
+  an L beyond it in ``LAG_SAMPLES`` samples in a row answers enable=0 (``lag_holds``)
+  until a sample reports L within it (with the gates off there is no report: after
+  ``LAG_HOLD`` samples the drive is enabled again, which probes the link), and the
+  law restarts from there.
 
 Every event is counted in ``count`` and reported through ``on_event(level, text,
 throttle_key)`` (the node logs it). Not thread-safe by itself: the node serializes
@@ -54,8 +58,16 @@ from pmsm_control.drive_interface import DriveCommand, DriveFeedback, DriveState
 
 COUNTERS = ('samples', 'seq_gaps', 'dropped_reordered', 'dropped_duplicate', 'seq_resets',
             'bad_layout', 'bad_measurement', 'setpoints_rejected', 'setpoints_clamped',
-            'stale_faults', 'drive_not_enabled', 'catch_refused', 'param_changes_applied',
+            'stale_faults', 'drive_not_enabled', 'catch_refused', 'lag_holds',
+            'param_changes_applied',
             'param_changes_rejected')
+
+#: samples in a row whose applied command lags more than max_command_lag before the
+#: loop holds the drive off (one late sample is a missed latch, not a slow link)
+LAG_SAMPLES = 3
+#: samples the drive is then held off with no report (gates off) before it is enabled
+#: again to see whether the link has come back
+LAG_HOLD = 50
 
 #: on_event(level, text, throttle_key): level 'info', 'warning' or 'error'; events
 #: with a throttle_key may repeat every sample: the receiver rate-limits each key
@@ -84,6 +96,7 @@ class SpeedLoop:
         self.drive_state: DriveState | None = None
         self.faults = 0
         self._need_restart = True    # first sample (and after any fault)
+        self._late_run = 0           # samples in a row whose applied command lags too far
 
     @property
     def last_seq(self) -> int | None:
@@ -111,6 +124,29 @@ class SpeedLoop:
                            'bad_measurement')
             self._need_restart = True
             return DriveCommand(seq, stamp, 0.0, 0.0, False)
+        # the drive's report: periods between the sample the applied command answered
+        # and the start of the period just measured (control/delay.py, auto)
+        lag = seq - 1 - fb.applied if fb.applied >= 0 else None
+        limit = self.config.loop.max_command_lag
+        if limit and lag is not None and lag > limit:
+            self._late_run += 1
+        elif lag is not None:
+            self._late_run = 0
+        elif self._late_run >= LAG_SAMPLES:
+            # gates off: no report (applied -1) to see the link come back by; after
+            # LAG_HOLD samples the drive is enabled again, which probes it
+            self._late_run += 1
+            if self._late_run >= LAG_SAMPLES + LAG_HOLD:
+                self._late_run = 0
+        if limit and self._late_run >= LAG_SAMPLES:
+            # dead time beyond what the predictor compensates: the loop would ring up
+            # (measured: 12 periods of delay at 2 ms grew an i_d oscillation into an
+            # overcurrent trip); hold the drive off until a report is back within
+            self.count['lag_holds'] += 1
+            self._need_restart = True
+            self._on_event('error', f'the drive applies commands {lag} periods after their '
+                           f'sample (> max_command_lag {limit}): enable=0', 'lag_holds')
+            return DriveCommand(seq, stamp, 0.0, 0.0, False)
         meas = Measurement(fb.i_d, fb.i_q, fb.omega)
         enabled = fb.state == DriveState.ENABLED
         if not enabled:
@@ -129,9 +165,6 @@ class SpeedLoop:
                                'the voltage circle, not enabling until it slows', 'catch_refused')
                 return DriveCommand(seq, stamp, 0.0, 0.0, False)
             return DriveCommand(seq, stamp, *u, True)
-        # the drive's report: periods between the sample the applied command answered
-        # and the start of the period just measured (control/delay.py, auto)
-        lag = seq - 1 - fb.applied if fb.applied >= 0 else None
         t0 = time.perf_counter_ns()
         u = self.law.step(meas, self.setpoint, lag)
         self.step_time.add(time.perf_counter_ns() - t0)
