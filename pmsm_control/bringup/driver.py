@@ -14,11 +14,11 @@ class Driver:
         """``namespace``: the axis it drives (``/axis0``); its topics are relative."""
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Float64, Float64MultiArray
 
         from pmsm_control.nodes.true_state import LOAD_TOPIC, RUN_UNTIL_TOPIC, TRUE_STATE_TOPIC
+        from pmsm_control.bringup.spinner import NodeSpinner
         from pmsm_control.nodes.ros_msgs import SETPOINT_QOS
 
         self.node = rclpy.create_node('closed_loop', namespace=namespace or None)
@@ -46,18 +46,7 @@ class Driver:
         from rclpy.parameter_client import AsyncParameterClient
         self._params = AsyncParameterClient(self.node, 'speed_controller')
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        try:
-            while not self._stop.is_set():
-                self.executor.spin_once(timeout_sec=0.05)
-        except Exception:  # noqa: BLE001 - context shut down at the end
-            pass
+        self._spinner = NodeSpinner(self.node)
 
     def _on_rows(self, msg) -> None:
         from pmsm_control.nodes.true_state import unpack_rows
@@ -128,8 +117,4 @@ class Driver:
             return np.concatenate(self.rows) if self.rows else np.zeros((0, 11))
 
     def close(self) -> None:
-        """Stop spinning first: a thread left inside rclpy at exit aborts the process."""
-        self._stop.set()
-        self.thread.join(5.0)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
+        self._spinner.close()

@@ -83,11 +83,11 @@ class Operator:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rcl_interfaces.srv import GetParameters
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Float64, Float64MultiArray
         from std_srvs.srv import Trigger
 
+        from pmsm_control.bringup.spinner import NodeSpinner
         from pmsm_control.nodes.ros_msgs import SETPOINT_QOS
         from pmsm_control.nodes.true_state import LOAD_TOPIC, TRUE_STATE_TOPIC
 
@@ -110,18 +110,7 @@ class Operator:
         self.probe = {n: self.node.create_client(GetParameters, f'/{n}/get_parameters')
                       for n in ('speed_controller', 'drive_bridge', 'motor_sim', 'mcap_recorder')}
         self._Trigger, self._GetParameters = Trigger, GetParameters
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        try:
-            while not self._stop.is_set():
-                self.executor.spin_once(timeout_sec=0.05)
-        except Exception:  # noqa: BLE001 - context shut down at the end
-            pass
+        self._spinner = NodeSpinner(self.node)
 
     def _on_rows(self, msg) -> None:
         from pmsm_control.nodes.true_state import unpack_rows
@@ -169,10 +158,7 @@ class Operator:
         return rows, min(r - (b[-1, 1] + self.Ts) for r, b in batches if len(b))
 
     def close(self) -> None:
-        self._stop.set()
-        self.thread.join(5.0)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
+        self._spinner.close()
 
 
 class Soak:
