@@ -163,11 +163,15 @@ def test_soak_60_s_every_fault_kind_no_logic_violation(tmp_path):
 
 def test_soak_with_the_watchdogs_off_is_caught(tmp_path):
     """The bridge's and the inverter's watchdogs switched off: a killed controller
-    leaves the drive running on its last command, and the checker says so."""
+    leaves the drive running on its last command, and the checker says so. (The
+    controller's max_command_lag is off too: on a loaded machine its last command
+    could be a hold, which disables the drive the watchdogs no longer do.)"""
     out = tmp_path / 'soak'
     r = soak('--seconds', '20', '--kinds', 'kill_controller', '--rate', '0',
              '--restart-recovery', '8', '--node-param', 'drive_bridge:command_timeout=30.0',
-             '--node-param', 'motor_sim:watchdog_timeout=10.0', '--out', str(out), timeout=600)
+             '--node-param', 'motor_sim:watchdog_timeout=10.0',
+             '--node-param', 'speed_controller:max_command_lag=0', '--out', str(out),
+             timeout=600)
     doc = _report(out)
     assert r.returncode == 1, r.stdout[-2000:] + r.stderr[-2000:]
     kinds = {v['invariant'] for v in doc['violations']}
