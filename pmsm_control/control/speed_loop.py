@@ -144,8 +144,10 @@ class SpeedLoop:
             # overcurrent trip); hold the drive off until a report is back within
             self.count['lag_holds'] += 1
             self._need_restart = True
-            self._on_event('error', f'the drive applies commands {lag} periods after their '
-                           f'sample (> max_command_lag {limit}): enable=0', 'lag_holds')
+            late = f'{lag} periods' if lag is not None else \
+                'more than max_command_lag periods (gates off now: no report)'
+            self._on_event('error', f'the drive applies commands {late} after their sample '
+                           f'(max_command_lag {limit}): enable=0', 'lag_holds')
             return DriveCommand(seq, stamp, 0.0, 0.0, False)
         meas = Measurement(fb.i_d, fb.i_q, fb.omega)
         enabled = fb.state == DriveState.ENABLED
