@@ -41,9 +41,9 @@ periods before the newest one does not turn the gates on: a drive being enabled
 speed of the sample it answers, and a rotor that has since reversed makes that a
 short circuit. Measured in the seed-7 soak at 2 ms (docs/soak.md): an enable
 answering a sample 16 periods old, computed at -30 rad/s and applied at +23 rad/s,
-tripped the drive on overcurrent at once. It is refused and does not feed the
-watchdog; with the gates on, a late command is still the newest the drive has and
-is taken. A disable is never refused.
+tripped the drive on overcurrent at once. It is refused (the watchdog, armed only
+while ENABLED, is not concerned); with the gates on, a late command is still the
+newest the drive has and is taken. A disable is never refused.
 
 Which command acted (``applied``): every command carries a ``tag`` (motor_sim: the
 DriveCommand's own counter); after each period the inverter reports the tag of the
