@@ -137,6 +137,24 @@ def test_checker_sees_a_speed_that_does_not_come_back():
     assert _invariants(res) == ['recovery']
 
 
+def test_checker_restarts_the_clock_for_a_fault_during_a_recovery():
+    """A drop clears at 2 s and the speed is still out of band when a kill of the
+    bridge (a restart kind) starts at 3 s, inside the drop's 2 s: both are measured
+    from the kill's end, with the restart's limit. A kill that starts only after the
+    drop's deadline has run out excuses nothing."""
+    spec = dataclass_replace(SPEC, recovery=2.0, restart_recovery=5.0)
+    drop = {'kind': 'drop', 'start': 1.0, 'end': 2.0}
+    tr = _trace(n=6000)
+    tr[1000:3500, COLS['omega']] = 40.0       # out of band from 2 s to 7 s
+    kill = {'kind': 'kill_bridge', 'start': 3.0, 'end': 3.5, 'restarts': True}
+    res = check(tr, _events(faults=[drop, kill]), spec)
+    assert res['violations'] == [], res['violations']
+    assert res['recoveries'][0]['deadline_s'] == pytest.approx(1.5 + 5.0)
+    late = {'kind': 'kill_bridge', 'start': 4.5, 'end': 5.0, 'restarts': True}
+    res = check(tr, _events(faults=[drop, late]), spec)
+    assert [(v['invariant'], v['fault']) for v in res['violations']] == [('recovery', 'drop')]
+
+
 def dataclass_replace(obj, **kw):
     import dataclasses
     return dataclasses.replace(obj, **kw)

@@ -162,27 +162,33 @@ def check(trace: np.ndarray, events: Events, spec: Spec) -> dict:
                   [(a, b) for a, b in events.disables])
     recoveries = []
     for f in events.faults:
-        limit = spec.restart_recovery if f.get('restarts') else spec.recovery
-        quiet = f['end']
-        changed = True
-        while changed:                     # the end of the busy spell it ends in
-            changed = False
-            for a, b in busy:
-                if a <= quiet < b:
-                    quiet, changed = b, True
-        for g in events.faults:
-            if f['end'] <= g['end'] <= quiet and g.get('restarts'):
-                limit = max(limit, spec.restart_recovery)
-        deadline = quiet + limit
+        rec, short_at_end = math.nan, False
         after = np.flatnonzero(t >= f['end'])
-        rec = math.nan
         if len(after):
             ok = inband[after[0]:]
             tt = t[after[0]:]
             for a, b in _episodes(ok):
-                if tt[b - 1] - tt[a] >= spec.hold or (b == len(ok) and tt[-1] >= deadline):
+                if tt[b - 1] - tt[a] >= spec.hold or b == len(ok):
                     rec = float(tt[a] - f['end'])
+                    short_at_end = tt[b - 1] - tt[a] < spec.hold
                     break
+        t_back = f['end'] + rec if math.isfinite(rec) else math.inf
+        # The clock starts again at the end of every fault (or disable) that is live
+        # when this one clears, or that starts before the speed is back while this
+        # one's deadline still runs (a fault during the recovery from another): the
+        # deadline is that spell's end plus the longest limit of the kinds in it.
+        quiet, deadline = f['end'], -math.inf
+        while True:
+            limit = spec.restart_recovery if any(
+                g.get('restarts') for g in events.faults
+                if g is f or f['end'] <= g['end'] <= quiet) else spec.recovery
+            deadline = quiet + limit
+            later = [b for a, b in busy if b > quiet and a < min(t_back, deadline)]
+            if not later:
+                break
+            quiet = max(later)
+        if short_at_end and t[-1] < deadline:
+            rec = math.nan         # in band only in the trace's last, short stretch
         record = {'kind': f['kind'], 'cleared': f['end'], 'recovery_s': rec,
                   'isolated': quiet == f['end'], 'deadline_s': deadline - f['end']}
         recoveries.append(record)
