@@ -423,18 +423,25 @@ class Soak:
                 last_pub = t
             # operator disable / enable ------------------------------------------------
             if disable_state is None and dis_i < len(plan.disables) and t >= plan.disables[dis_i][0]:
-                disable_state = ('disabling', t, op.call('disable'))
+                disable_state = ('disabling', t, op.call('disable'), t)
             elif disable_state and disable_state[0] == 'disabling':
+                # A refused ~/disable may still hold the drive: with the bus down the
+                # bridge keeps the hold for when it is back (docs/drive_bridge.md). So,
+                # as an operator would, ask again every 0.5 s, and at the planned end
+                # ask ~/enable whatever the answers were; only a done ~/disable opens
+                # the window the checker holds the drive to.
                 fut = disable_state[2]
-                if fut is None or (fut.done() and not fut.result().success):
-                    why = 'no service' if fut is None else fut.result().message
-                    self.notes.append(f'~/disable at {disable_state[1]:.2f} s not done: {why}')
-                    disable_state, dis_i = None, dis_i + 1
-                elif fut.done():
+                t_end = plan.disables[dis_i][1]
+                if fut is not None and fut.done() and fut.result().success:
                     disable_state = ('held', t, None)
-                elif t - disable_state[1] > 5.0:
-                    self.notes.append(f'~/disable at {disable_state[1]:.2f} s: no answer')
-                    disable_state, dis_i = None, dis_i + 1
+                elif t >= t_end:
+                    why = 'no service' if fut is None else (
+                        fut.result().message if fut.done() else 'no answer')
+                    self.notes.append(f'~/disable at {disable_state[1]:.2f} s not done by '
+                                      f'{t_end:.2f} s: {why}; ~/enable asked all the same')
+                    disable_state = ('enabling', t, op.call('enable'), t)
+                elif (fut is None or fut.done()) and t - disable_state[3] >= 0.5:
+                    disable_state = ('disabling', disable_state[1], op.call('disable'), t)
             elif disable_state and disable_state[0] == 'held' and t >= plan.disables[dis_i][1]:
                 fut = op.call('enable')
                 self.ev.disables.append((disable_state[1], t))
