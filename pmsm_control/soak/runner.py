@@ -303,6 +303,12 @@ class Soak:
         import rclpy
         from rclpy.signals import SignalHandlerOptions
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        # every process of the run, this one too (read at rclpy.init()): a killed
+        # node's participant dropped after 3 s, not 20 (the file says why); a
+        # profile the user chose is left alone
+        profile = os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(
+            package_config('fastdds_fast_rediscovery.xml')))
+        self.env['FASTRTPS_DEFAULT_PROFILES_FILE'] = profile
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         op = None
         try:
