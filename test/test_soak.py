@@ -109,6 +109,27 @@ def test_checker_sees_a_drive_left_enabled_after_a_lost_controller():
     assert check(tr, _events(losses=[bridge]), SPEC)['violations'] == []
 
 
+def test_checker_bounds_a_lost_controller_by_the_inverter_while_commands_are_dropped():
+    """The bridge's disable frame is a command frame: while a drop of command frames
+    is live it may be lost, and only the inverter's watchdog bounds the loss."""
+    tr = _trace()
+    loss = Loss('stop_controller', 'controller', 2.0, 4.0)
+    tr[int(2.09 / 0.002):int(4.5 / 0.002), COLS['state']] = 0       # disabled at 90 ms
+    drop = {'kind': 'drop', 'start': 1.0, 'end': 2.5, 'params': {'p': 0.5, 'targets': 'command'}}
+    assert check(tr, _events(losses=[loss], faults=[drop]), SPEC)['violations'] == []
+    fb = dict(drop, params={'p': 0.5, 'targets': 'feedback'})      # commands get through
+    res = check(tr, _events(losses=[loss], faults=[fb]), SPEC)
+    assert 'disable_after_loss' in _invariants(res)
+    tr = _trace()                                                   # 80 + 2 + 25 + 20 ms
+    tr[int(2.125 / 0.002):int(4.5 / 0.002), COLS['state']] = 0
+    delay = {'kind': 'delay', 'start': 1.0, 'end': 2.5,
+             'params': {'seconds': 0.02, 'targets': 'both'}}
+    assert check(tr, _events(losses=[loss], faults=[delay]), SPEC)['violations'] == []
+    tr[int(2.125 / 0.002):int(2.135 / 0.002), COLS['state']] = 1
+    res = check(tr, _events(losses=[loss], faults=[delay]), SPEC)
+    assert 'disable_after_loss' in _invariants(res)
+
+
 def test_checker_sees_a_command_applied_after_a_fault_or_disable():
     tr = _trace()
     tr[1000:1500, COLS['state']] = 2          # FAULT at 2 s ...

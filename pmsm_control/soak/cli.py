@@ -139,7 +139,7 @@ def run(s: Settings, timing, layout: str, out: Path, overrides: dict) -> int:
                                   if r.get('kind') == 'param_storm')
     records = getattr(soak, 'records', [])
     ev.faults = [{'kind': r['kind'], 'start': r['t_start'],
-                  'end': r['t_end'],
+                  'end': r['t_end'], 'params': r.get('params', {}),
                   'restarts': r['restarts']} for r in records
                  if 't_end' in r and not r.get('skipped')]
     if failure:

@@ -14,7 +14,7 @@ and returns every check made and every violation, with time, kind and context:
 | invariant | evaluated |
 |---|---|
 | ``current``: \\|i_dq\\| <= i_trip, and no overcurrent trip | every sample |
-| ``disable_after_loss``: after a loss of controller or bridge (kill, stop, bus gone) the drive is not ENABLED from loss + watchdog + one period (+ ``bus_allowance`` for the frames the lost part had already put on the bus) until the part is back | every sample in those windows |
+| ``disable_after_loss``: after a loss of controller or bridge (kill, stop, bus gone) the drive is not ENABLED from loss + watchdog + one period (+ ``bus_allowance`` for the frames the lost part had already put on the bus) until the part is back; the bridge's ``command_timeout`` for a lost controller, the inverter's watchdog for a lost bridge and for a lost controller while command frames are dropped, delayed (+ the delay) or reordered (the bridge's disable frame may be among them) | every sample in those windows |
 | ``no_command_after_disable``: after an operator ~/disable (once it acts) and after a drive FAULT, not ENABLED until the explicit ~/enable or ~/clear_faults | every sample in those windows |
 | ``recovery``: after each fault clears, the speed within ``band`` of the setpoint for ``hold`` s, within the stated time after the last overlapping fault cleared | every fault |
 | ``liveness``, ``logs``, ``parameters``: from the runner (a process that died or did not answer, a log that does not open or lost more than chunk_interval, an invalid parameter set accepted) | as reported |
@@ -83,6 +83,13 @@ def _setpoint(events: Events, t: np.ndarray) -> np.ndarray:
     return np.where(idx >= 0, vals[np.clip(idx, 0, None)], vals[0])
 
 
+def _holds_commands(fault: dict) -> bool:
+    """A bus fault that loses or holds back command frames, the bridge's disable frame
+    among them: then only the inverter's watchdog bounds a lost controller."""
+    return fault['kind'] in ('drop', 'delay', 'reorder') and \
+        fault.get('params', {}).get('targets', 'both') in ('command', 'both')
+
+
 def check(trace: np.ndarray, events: Events, spec: Spec) -> dict:
     """Every check and violation (module docstring); ``violations`` empty: all held."""
     c = COLS
@@ -114,8 +121,17 @@ def check(trace: np.ndarray, events: Events, spec: Spec) -> dict:
     # disabled within the watchdog (+ one period) after the loss of controller or bridge
     n = 0
     for loss in events.losses:
-        bound = (spec.command_timeout if loss.part == 'controller' else
-                 spec.inverter_watchdog) + spec.Ts + spec.bus_allowance
+        window = spec.inverter_watchdog + spec.Ts + spec.bus_allowance
+        held = [f for f in events.faults if _holds_commands(f)
+                and f['start'] < loss.t_loss + window and f['end'] > loss.t_loss]
+        # a delay fault also holds back the last commands the lost part sent
+        late = max([f['params'].get('seconds', 0.0) for f in held if f['kind'] == 'delay'],
+                   default=0.0)
+        if loss.part == 'controller' and not held:
+            bound = spec.command_timeout + spec.Ts + spec.bus_allowance
+        else:
+            # the bridge lost, or its disable frame may be: the inverter's watchdog
+            bound = window + late
         sel = (t >= loss.t_loss + bound) & (t <= loss.t_back)
         n += int(sel.sum())
         bad = np.flatnonzero(sel & enabled)
