@@ -17,5 +17,5 @@ drive_bridge:
     feedback_timeout: 0.02  # [s] without an inverter sample before the bridge reports a fault and holds the drive disabled
     reconnect_backoff_min: 0.1  # [s] before the first attempt to reopen a failed bus
     reconnect_backoff_max: 2.0  # [s] longest wait between reopen attempts (doubles)
-    realtime_priority: 0  # SCHED_FIFO priority of the CAN reader thread, which also runs the composed controller (1..99, needs root or CAP_SYS_NICE; refused: a warning); 0: normal scheduling
+    realtime_priority: 0  # SCHED_FIFO priority of the CAN reader thread, which also runs the composed controller, and of the watchdog thread (1..99, needs root or CAP_SYS_NICE; refused: a warning); 0: normal scheduling
     clear_faults_max_current: 1.0  # [A] ~/clear_faults refuses to reset an overcurrent while the measured |i_dq| is above this

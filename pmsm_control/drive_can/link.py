@@ -73,7 +73,7 @@ class LinkConfig:
     feedback_timeout: float = field(default=0.02, metadata=param_range(0.001, 60.0))  # [s] without an inverter sample before the bridge reports a fault and holds the drive disabled
     reconnect_backoff_min: float = field(default=0.1, metadata=param_range(0.01, 10.0))  # [s] before the first attempt to reopen a failed bus
     reconnect_backoff_max: float = field(default=2.0, metadata=param_range(0.01, 60.0))  # [s] longest wait between reopen attempts (doubles)
-    realtime_priority: int = field(default=0, metadata=param_range(0, MAX_PRIORITY, 1))  # SCHED_FIFO priority of the CAN reader thread, which also runs the composed controller (1..99, needs root or CAP_SYS_NICE; refused: a warning); 0: normal scheduling
+    realtime_priority: int = field(default=0, metadata=param_range(0, MAX_PRIORITY, 1))  # SCHED_FIFO priority of the CAN reader thread, which also runs the composed controller, and of the watchdog thread (1..99, needs root or CAP_SYS_NICE; refused: a warning); 0: normal scheduling
     # With the power stage off the currents decay to zero within a fraction of a
     # millisecond; a current that stays means the cause of an overcurrent persists.
     clear_faults_max_current: float = field(default=1.0, metadata=param_range(0.0, 1.0e3))  # [A] ~/clear_faults refuses to reset an overcurrent while the measured |i_dq| is above this
@@ -571,6 +571,9 @@ class DriveLink:
 
     # ---- watchdogs ------------------------------------------------------------------
     def _watchdog(self) -> None:
+        # the second half of the bridge's safety: as urgent as the reader (a starved
+        # watchdog disabled a lost controller's drive 10 ms late under load, soak)
+        set_thread_priority(self.config.realtime_priority)
         cfg = self.config
         # at most 1 ms: a lost controller is disabled within command_timeout + 1 ms
         period = min(max(min(cfg.command_timeout, cfg.feedback_timeout) / 4.0, 0.0005), 0.001)
