@@ -254,14 +254,9 @@ class Soak:
                # is not running (an active load would spin a coasting rotor past the
                # speed the drive can catch it at), exact to the PWM update
                'load_interlock': True,
-               # as deployed (README): the inverter's clock (hardware on a real drive)
-               # above the bridge's CAN reader and watchdog, both SCHED_FIFO where the
-               # machine permits it (a warning where not); under normal scheduling a
-               # starved bridge disabled a lost controller's drive 10 ms late
-               'realtime_priority': 51,
                'stats_file': str((self.out / 'motor_sim_stats.json').resolve())}
         bridge = {**bus, 'command_timeout': tm.command_timeout,
-                  'feedback_timeout': tm.feedback_timeout, 'realtime_priority': 50}
+                  'feedback_timeout': tm.feedback_timeout}
         # max_command_lag: the drive held off while its commands act more than 5
         # periods (10 ms at 2 ms) after their sample: a 12-period delay drove the loop
         # into an overcurrent trip (docs/soak.md)
