@@ -41,6 +41,7 @@ BUS_FAULTS = ('corrupt', 'drop', 'duplicate', 'delay', 'reorder', 'babble', 'bus
 PROBE_PERIOD = 1.0         # s between liveness probes of one node
 ANSWER_TIMEOUT = 5.0       # s: a node that has not answered a probe this long has stopped
 START_GRACE = 30.0         # s a (re)started process gets to come up before it is probed
+CALL_TIMEOUT = 2.0         # s: an operator service call not answered by then is asked again
 
 
 @dataclasses.dataclass(frozen=True)
@@ -446,7 +447,8 @@ class Soak:
                     self.notes.append(f'~/disable at {disable_state[1]:.2f} s not done by '
                                       f'{t_end:.2f} s: {why}; ~/enable asked all the same')
                     disable_state = ('enabling', t, op.call('enable'), t)
-                elif (fut is None or fut.done()) and t - disable_state[3] >= 0.5:
+                elif (fut is None or fut.done() or t - disable_state[3] > CALL_TIMEOUT) \
+                        and t - disable_state[3] >= 0.5:
                     disable_state = ('disabling', disable_state[1], op.call('disable'), t)
             elif disable_state and disable_state[0] == 'held' and t >= plan.disables[dis_i][1]:
                 fut = op.call('enable')
@@ -460,9 +462,10 @@ class Soak:
                 elif t - disable_state[1] > 30.0:
                     self.notes.append(f'~/enable asked at {disable_state[1]:.2f} s never done')
                     disable_state, dis_i = None, dis_i + 1
-                elif fut is None or fut.done():
+                elif fut is None or fut.done() or t - disable_state[3] > CALL_TIMEOUT:
+                    # (a call to a bridge killed meanwhile is never answered: ask again)
                     if t - disable_state[3] >= 0.5:
-                        if fut is not None and len(disable_state) == 4:
+                        if fut is not None and fut.done() and len(disable_state) == 4:
                             self.notes.append(f'~/enable at {disable_state[1]:.2f} s refused: '
                                               f'{fut.result().message}; asked again every 0.5 s')
                         disable_state = ('enabling', disable_state[1], op.call('enable'), t, 1)
