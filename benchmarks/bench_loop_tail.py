@@ -24,6 +24,12 @@ applying each command from the next period, built up part by part:
                       cannot preempt a thread of ours that holds the GIL
     full-clock51      the inverter clock above the CAN reader (51 against 50)
     full-floor-clock51  both
+    full-best-watched   full-floor-clock51 with a subscriber in another process to what
+                      closed_loop's scenario driver takes (/d1_hat at 1 kHz, the true
+                      state, /diagnostics): what a remote subscriber to a topic
+                      published on the loop thread costs
+    full-best-watched-quiet  the same, the observers not published (only the true
+                      state and diagnostics cross)
 
 For each: motor_sim's missed cycles (wake-ups more than one period late) as a ratio
 to the bare loop's late wake-ups in the same round, its lateness p99/max and, where a
@@ -63,7 +69,32 @@ VARIANTS = {
     'full-floor': (ALL, {'floor': 1}),
     'full-clock51': (ALL, {'clock': 51}),
     'full-floor-clock51': (ALL, {'floor': 1, 'clock': 51}),
+    'full-best-watched': (ALL, {'floor': 1, 'clock': 51, 'watch': True}),
+    'full-best-watched-quiet': (ALL, {'floor': 1, 'clock': 51, 'watch': True, 'quiet': True}),
 }
+
+#: the outside subscriber of the '-watched' variants (closed_loop's driver's topics)
+WATCHER = '''
+import rclpy, sys
+from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy
+from std_msgs.msg import Float64, Float64MultiArray
+from diagnostic_msgs.msg import DiagnosticArray
+rclpy.init()
+n = rclpy.create_node('watcher')
+deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100000,
+                  reliability=ReliabilityPolicy.RELIABLE)
+got = [0]
+def cb(m): got[0] += 1
+n.create_subscription(Float64MultiArray, '/motor_sim/true_state', cb, deep)
+n.create_subscription(Float64, '/d1_hat', cb, deep)
+n.create_subscription(DiagnosticArray, '/diagnostics', cb, 100)
+print('watching', flush=True)
+try:
+    rclpy.spin(n)
+except BaseException:
+    pass
+print('received', got[0], flush=True)
+'''
 
 
 def params(tmp: Path, name: str, quiet: bool, clock: int) -> Path:
@@ -100,6 +131,11 @@ def run_stack(tmp: Path, name: str, nodes: str, duration: float, opts: dict) -> 
         cmd += ['--thread-priority', str(opts['floor'])]
     cmd += ['--ros-args', '--params-file', str(f)]
     env = child_env({'ROS_LOG_DIR': str(tmp / 'ros_log')})
+    watcher = None
+    if opts.get('watch'):
+        watcher = subprocess.Popen([sys.executable, '-c', WATCHER], env=env,
+                                   stdout=subprocess.PIPE, text=True)
+        watcher.stdout.readline()
     log = open(tmp / f'{name}.log', 'w')
     p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
     stats = tmp / f'{name}.json'
@@ -117,7 +153,12 @@ def run_stack(tmp: Path, name: str, nodes: str, duration: float, opts: dict) -> 
         p.send_signal(signal.SIGINT)
         p.wait(60)
         log.close()
+        if watcher is not None:
+            watcher.send_signal(signal.SIGINT)
+            out = watcher.communicate(timeout=30)[0]
     doc = json.loads(stats.read_text())
+    if watcher is not None:
+        doc['watched'] = int(out.split()[-1]) if 'received' in out else 0
     return doc
 
 
@@ -155,7 +196,9 @@ def main() -> int:
                 print(f"round {r + 1}  {n:16s} load {la:.1f}: {s['periods']} periods, missed "
                       f"{s['missed']} = {s['missed'] / base:.1f} x floor, lateness p99 "
                       f"{1e3 * s['lateness_p99_s']:.3f} max {1e3 * s['lateness_max_s']:.2f} ms{lat}; "
-                      f"state {s['state']}, trips {s['trips']}", flush=True)
+                      f"state {s['state']}, trips {s['trips']}"
+                      + (f", watcher received {s['watched']}" if 'watched' in s else ''),
+                      flush=True)
     return 0
 
 
