@@ -6,6 +6,7 @@ violation the checker must find."""
 from __future__ import annotations
 
 import json
+import warnings
 import subprocess
 
 import numpy as np
@@ -185,16 +186,31 @@ def _report(out):
     return json.loads((out / 'report.json').read_text())
 
 
-def test_soak_60_s_every_fault_kind_no_logic_violation(tmp_path):
+#: the share of motor_sim's periods its real-time clock may miss for the run to count
+#: as real time: beyond it the machine, not the drive, decides the timing invariants
+REAL_TIME_MISSED = 0.02
+
+
+def test_soak_60_s_every_fault_kind_no_violation(tmp_path):
     out = tmp_path / 'soak'
     r = soak('--seconds', '60', '--seed', '7', '--out', str(out), timeout=900)
     doc = _report(out)
     assert doc['kinds_not_injected'] == [], doc['kinds_not_injected']
     assert all(doc['faults_by_kind'][k] >= 1 for k in KINDS), doc['faults_by_kind']
-    # the invariants that hold by logic whatever the machine's timing (docs/soak.md);
-    # the timing ones are the benchmark's (no timing assertions in tests)
+    # the invariants that hold by logic whatever the machine's timing (docs/soak.md)
     logic = [v for v in doc['violations'] if v['invariant'] in LOGIC]
     assert logic == [], (r.stdout[-3000:], logic)
+    # every invariant, where the simulated inverter kept real time (its clock is
+    # hardware on a drive; on a machine too loaded to run it, the timing invariants
+    # measure the machine and are reported, not asserted)
+    stats = json.loads((out / 'motor_sim_stats.json').read_text())
+    missed = stats['missed'] / max(stats['periods'], 1)
+    if missed <= REAL_TIME_MISSED:
+        assert doc['violations'] == [], (r.stdout[-3000:], doc['violations'])
+    else:
+        warnings.warn(f'soak: motor_sim missed {missed:.1%} of its periods (more than '
+                      f'{REAL_TIME_MISSED:.0%}): timing invariants not asserted; '
+                      f'{len(doc["violations"])} violations reported')
     assert r.returncode == (1 if doc['violations'] else 0), r.stdout[-2000:] + r.stderr[-2000:]
     assert doc['checks']['current'] > 20_000 and doc['checks']['disable_after_loss'] > 0
     assert doc['checks']['logs'] >= 2 and (out / 'timeline.png').exists()
