@@ -16,7 +16,7 @@ and returns every check made and every violation, with time, kind and context:
 | ``current``: \\|i_dq\\| <= i_trip, and no overcurrent trip | every sample |
 | ``disable_after_loss``: after a loss of controller or bridge (kill, stop, bus gone) the drive is not ENABLED from loss + watchdog + one period (+ ``bus_allowance`` for the frames the lost part had already put on the bus) until the part is back; the bridge's ``command_timeout`` for a lost controller, the inverter's watchdog for a lost bridge and for a lost controller while command frames are dropped, delayed (+ the delay) or reordered (the bridge's disable frame may be among them) | every sample in those windows |
 | ``no_command_after_disable``: after an operator ~/disable (once it acts) and after a drive FAULT, not ENABLED until the explicit ~/enable or ~/clear_faults | every sample in those windows |
-| ``recovery``: after each fault clears, the speed within ``band`` of the setpoint for ``hold`` s, within the stated time after the last overlapping fault cleared | every fault |
+| ``recovery``: after each fault clears, the speed within ``band`` of the setpoint for ``hold`` s, within the stated time after the last overlapping fault cleared (a fault starting during the recovery, before its deadline, counts as overlapping) | every fault |
 | ``liveness``, ``logs``, ``parameters``: from the runner (a process that died or did not answer, a log that does not open or lost more than chunk_interval, an invalid parameter set accepted) | as reported |
 """
 from __future__ import annotations
