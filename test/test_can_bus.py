@@ -97,3 +97,30 @@ def test_error_frames_are_described():
     assert off and 'bus-off' in text and 'controller problem' in text
     assert B.describe_error_frame(can.Message(arbitration_id=0x20,
                                               is_error_frame=True)) == ('no ACK', False)
+
+
+def test_frames_heard_counts_only_frames_of_the_expected_length():
+    """The node-ID check: a malformed frame on the command ID (the soak's corrupt
+    frames) is not another controller; a well-formed one is."""
+    import threading
+    proto = DriveProtocol()
+    cid, n = proto.command_id, proto.length(proto.command_id)
+    sender = can.Bus(interface='virtual', channel='heard-check')
+
+    def send(dlc):
+        time.sleep(0.1)
+        sender.send(can.Message(arbitration_id=cid, data=bytes(dlc), is_extended_id=False))
+
+    try:
+        for dlc, expect in ((n - 1, set()), (n, {cid})):
+            t = threading.Thread(target=send, args=(dlc,))
+            t.start()
+            heard = B.frames_heard('virtual', 'heard-check', 1_000_000, {cid: n}, 0.5)
+            t.join()
+            assert heard == expect, (dlc, heard)
+        t = threading.Thread(target=send, args=(n - 1,))     # a plain list: any length
+        t.start()
+        assert B.frames_heard('virtual', 'heard-check', 1_000_000, [cid], 0.5) == {cid}
+        t.join()
+    finally:
+        sender.shutdown()

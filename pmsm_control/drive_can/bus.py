@@ -93,9 +93,13 @@ def open_bus(interface: str, channel: str, bitrate: int = 1_000_000,
 
 def frames_heard(interface: str, channel: str, bitrate: int, ids, seconds: float) -> set[int]:
     """Which of the 11-bit ``ids`` appear on the bus within ``seconds`` (sending
-    nothing): the check that no other node already uses an axis's node ID. Opens its
-    own bus; BusOpenError if it cannot."""
+    nothing): the check that no other node already uses an axis's node ID. ``ids``:
+    the IDs, or a mapping ID -> data length, where only a frame of that length counts
+    (a malformed frame on the ID is not a sender of the protocol: the soak's corrupt
+    frames kept a restarted bridge from starting). Opens its own bus; BusOpenError if
+    it cannot."""
     import time
+    lengths = dict(ids) if isinstance(ids, dict) else {}
     wanted, heard = set(ids), set()
     bus = open_bus(interface, channel, bitrate)
     try:
@@ -106,7 +110,8 @@ def frames_heard(interface: str, channel: str, bitrate: int, ids, seconds: float
                 break
             msg = bus.recv(min(left, 0.05))
             if msg is not None and not msg.is_error_frame and not msg.is_extended_id and \
-                    msg.arbitration_id in wanted:
+                    msg.arbitration_id in wanted and \
+                    lengths.get(msg.arbitration_id, msg.dlc) == msg.dlc:
                 heard.add(msg.arbitration_id)
     finally:
         close_bus(bus)

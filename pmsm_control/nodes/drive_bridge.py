@@ -207,8 +207,9 @@ class DriveBridge(LifecycleNode):
         if wait <= 0:
             return None
         try:
+            cmd = self.proto.command_id
             heard = frames_heard(cfg.interface, cfg.channel, cfg.bitrate,
-                                 [self.proto.command_id], wait)
+                                 {cmd: self.proto.length(cmd)}, wait)
         except BusOpenError:
             return None
         if not heard:

@@ -152,7 +152,8 @@ class MotorSim(Node):
             return
         p = self.protocol
         heard = frames_heard(sim.interface, sim.channel, sim.bitrate,
-                             [p.motion_id, p.current_id, p.status_id], sim.node_id_check)
+                             {i: p.length(i) for i in (p.motion_id, p.current_id, p.status_id)},
+                             sim.node_id_check)
         if heard:
             raise ConfigError('node_id', (
                 f'{p.node_id}: another inverter already sends '
