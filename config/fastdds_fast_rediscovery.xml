@@ -7,7 +7,8 @@
      bridge's reader only once the killed bridge's participant had expired, up to the
      default lease of 20 s, while /drive/state flowed the other way within 1-3 s: the
      bridge refused ~/clear_faults ("no valid /drive/command") all that time. With this
-     profile the killed participant is gone after 1.9 s (20 s without).
+     profile the killed participant is gone after 2-3 s, 20 s without
+     (benchmarks/bench_rediscovery.py).
 
      Cost: every participant announces itself every 0.25 s (one small loopback
      datagram or shared-memory message per participant and period); a participant
