@@ -24,6 +24,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from conftest import Proc
+from pmsm_control.control.registry import CONTROLLERS
 from pmsm_control.drive_interface import DriveState, status_word
 from pmsm_control.model.pmsm import PMSM
 from pmsm_control.nodes.ros_msgs import (LOOP_QOS, SETPOINT_QOS, StateValues, pack_state,
@@ -403,3 +404,24 @@ def test_bad_start_parameter_is_one_line_and_exit_2(spawn, override, key):
     assert proc.popen.wait(120) == 2
     out = proc.output()
     assert 'error:' in out and key in out and 'Traceback' not in out, out
+
+
+def test_sigusr1_writes_every_threads_stack_and_the_node_goes_on(controller, drive):
+    """``kill -USR1``: the stacks of all its threads in its log (what the soak takes
+    from a process that stops answering, nodes/stacks.py); it answers afterwards."""
+    import signal
+    drive.connect()                 # up: the handler is in place before the node exists
+    before = controller.log_path.read_text(errors='replace')
+    os.kill(controller.popen.pid, signal.SIGUSR1)
+    deadline = time.monotonic() + 10.0
+    while True:
+        out = controller.log_path.read_text(errors='replace')[len(before):]
+        if out.count('(most recent call first)') >= 2 or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    # the main thread spinning, the stale-state watchdog waiting: two threads at least
+    assert out.count('(most recent call first)') >= 2, out
+    assert 'speed_controller.py' in out and '_watch_state' in out, out
+    assert controller.popen.poll() is None
+    # still a working node: it answers a parameter read
+    assert drive.get('controller') in CONTROLLERS

@@ -393,6 +393,8 @@ class DriveBridge(LifecycleNode):
 def main(args=None) -> int:
     """Entry point (``ros2 run pmsm_control drive_bridge``); exits 2 on bad parameters."""
     # Own signal handling: the disable frame must go out before rclpy shuts down.
+    from pmsm_control.nodes.stacks import dump_stacks_on_signal
+    dump_stacks_on_signal()            # kill -USR1: every thread's stack to stderr
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

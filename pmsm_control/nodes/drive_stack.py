@@ -203,6 +203,8 @@ def _wait_for(cond, timeout: float) -> None:
 def main(argv=None) -> int:
     argv = sys.argv if argv is None else argv
     args = parse_args(remove_ros_args(argv)[1:])
+    from pmsm_control.nodes.stacks import dump_stacks_on_signal
+    dump_stacks_on_signal()            # kill -USR1: every thread's stack to stderr
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

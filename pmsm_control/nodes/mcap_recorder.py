@@ -294,6 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     if '--recover' in argv[1:]:
         from pmsm_control.logs.recover import main as recover_main
         return recover_main(argv[1:])
+    from pmsm_control.nodes.stacks import dump_stacks_on_signal
+    dump_stacks_on_signal()            # kill -USR1: every thread's stack to stderr
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions

@@ -490,6 +490,8 @@ def _fmt(x) -> str:
 def main(args=None) -> int:
     # Own SIGINT/SIGTERM handling: the clock stops first, then the last rows and
     # the stats go out while the ROS context is still alive.
+    from pmsm_control.nodes.stacks import dump_stacks_on_signal
+    dump_stacks_on_signal()            # kill -USR1: every thread's stack to stderr
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = MotorSim()

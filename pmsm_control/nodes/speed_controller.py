@@ -355,6 +355,8 @@ def main(args=None) -> int:
     # signal, and EventsExecutor.spin() (rclpy 7.1.6) then never returns: the node
     # could not be stopped. Instead a Python handler sets a flag and the loop below
     # spins in short slices, so SIGINT/SIGTERM end it cleanly, with a last command.
+    from pmsm_control.nodes.stacks import dump_stacks_on_signal
+    dump_stacks_on_signal()            # kill -USR1: every thread's stack to stderr
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(True))

@@ -31,6 +31,7 @@ import yaml
 
 from pmsm_control.bringup.processes import BringupError, Child, child_env, executable_dir, free_port
 from pmsm_control.node_params import flatten, params_document
+from pmsm_control.nodes.stacks import DUMP_SIGNAL
 from pmsm_control.soak.fault_bus import KEY_ENV
 from pmsm_control.soak.invariants import Events, Loss
 from pmsm_control.soak.schedule import RESTARTS, Plan, Settings, value_at
@@ -664,9 +665,15 @@ class Soak:
                     self.ev.checks['liveness'] = self.ev.checks.get('liveness', 0) + 1
                     probes.pop(node)
             elif now - t_sent > ANSWER_TIMEOUT:
+                # where it is stuck: its threads' stacks into its log (nodes/stacks.py)
+                try:
+                    os.kill(c.popen.pid, DUMP_SIGNAL)
+                except OSError:
+                    pass
                 self.ev.reported.append({'invariant': 'answering', 't': self.now(),
                                          'process': c.name, 'what': f'{node} did not answer '
-                                         f'get_parameters within {ANSWER_TIMEOUT:g} s'})
+                                         f'get_parameters within {ANSWER_TIMEOUT:g} s '
+                                         f'(its stacks: {c.log_path.name})'})
                 probes.pop(node)
                 self.started_at[role] = now     # once per spell, not every tick
             elif fut is None:
