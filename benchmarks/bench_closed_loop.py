@@ -21,7 +21,11 @@ One invocation measures, in this order and on this machine:
    feedback-to-command latency measured at motor_sim (feedback frames sent ->
    answering DriveCommand received, target p99 <= 1 ms); the CAN bus load it put on
    the bus (frames counted by motor_sim, worst-case stuffing, 1 Mbit/s) beside the
-   DBC's nominal load (protocol.bus_load);
+   DBC's nominal load (protocol.bus_load); the missed cycles as a ratio to the bare
+   loop's late wake-ups; ``--compare-record``: a second run with closed_loop's
+   recorder (in real time: the controller's ~/observed batches, the setpoints, the
+   true state, diagnostics); ``--compare-auto``: one with ``delay_compensation:
+   auto``, its speed error and trips beside the fixed predictor's;
 3. lockstep: closed_loop --mode lockstep for ``--lockstep-duration`` simulated s:
    periods per second through the full path (motor_sim -> CAN -> drive_bridge ->
    speed_controller -> drive_bridge -> CAN -> motor_sim, every loop topic published;
@@ -141,8 +145,10 @@ def deadline_loop(duration: float) -> dict:
             'policy': 'SCHED_FIFO 50' if policy == 'fifo' else 'normal scheduling'}
 
 
-def closed_loop(tmp: Path, mode: str, duration: float, name: str, *extra: str) -> dict:
-    """One closed_loop run of a constant-speed scenario with a load step; its report."""
+def closed_loop(tmp: Path, mode: str, duration: float, name: str, *extra: str,
+                record: bool = False) -> dict:
+    """One closed_loop run of a constant-speed scenario with a load step; its report
+    (``record``: with its mcap_recorder, else ``--no-record``)."""
     scen = tmp / f'{name}.yaml'
     scen.write_text(
         'defaults: {control_period: 1.0e-3}\nscenarios:\n'
@@ -152,8 +158,8 @@ def closed_loop(tmp: Path, mode: str, duration: float, name: str, *extra: str) -
     out = tmp / name
     t0 = time.perf_counter()
     r = subprocess.run([str(executable_dir() / 'closed_loop'), '--scenarios', str(scen),
-                        '--scenario', name, '--mode', mode, '--out', str(out), '--no-record',
-                        '--stall-timeout', '60', *extra],
+                        '--scenario', name, '--mode', mode, '--out', str(out),
+                        *([] if record else ['--no-record']), '--stall-timeout', '60', *extra],
                        capture_output=True, text=True, env=child_env(),
                        timeout=duration * 20 + 300)
     if r.returncode != 0:
@@ -170,6 +176,10 @@ def speed_error(trace: Path, duration: float) -> tuple[float, float]:
     t, e = data['t'], data['speed'] - data['speed_ref']
     keep = (t > 2.0) & ~((t >= duration / 2) & (t < duration / 2 + 0.5))
     return float(np.sqrt(np.mean(e[keep] ** 2))), float(np.max(np.abs(e[keep])))
+
+
+def _ratio(n: int, floor: int) -> str:
+    return f'{n / floor:.1f} x' if floor else ('1.0 x' if n == 0 else 'inf x')
 
 
 def bus_load(stats: dict, proto: DriveProtocol, bitrate: float = 1e6) -> float:
@@ -190,6 +200,9 @@ def main() -> int:
     p.add_argument('--skip-realtime', action='store_true')
     p.add_argument('--skip-lockstep', action='store_true')
     p.add_argument('--keep', type=Path, help='keep the runs (reports, logs) in this new directory')
+    p.add_argument('--compare-record', action='store_true',
+                   help="real time: a second run with closed_loop's recorder on (in real time "
+                        'it records the batched and occasional topics only)')
     p.add_argument('--compare-auto', action='store_true',
                    help='real time: a second run with delay_compensation auto beside the fixed '
                         "predictor's: speed error and trips under the misses that remain")
@@ -219,6 +232,9 @@ def main() -> int:
             print(f"realtime  {s['periods']} periods in {s['wall_s']:.1f} s: missed cycles "
                   f"{s['missed']} (target 0), lateness p50 {1e3 * s['lateness_p50_s']:.3f} ms "
                   f"p99 {1e3 * s['lateness_p99_s']:.3f} ms max {1e3 * s['lateness_max_s']:.3f} ms")
+            print(f"realtime  missed / the bare loop's late wake-ups: {s['missed']} / "
+                  f"{floor['late_over_1ms']} = {_ratio(s['missed'], floor['late_over_1ms'])} "
+                  f"(target <= 1.2 x the floor + a handful)")
             print(f"realtime  feedback -> command latency at motor_sim: p50 "
                   f"{1e3 * s['latency_p50_s']:.3f} ms, p99 {1e3 * s['latency_p99_s']:.3f} ms "
                   f"(target p99 <= 1 ms), max {1e3 * s['latency_max_s']:.3f} ms; "
@@ -227,6 +243,14 @@ def main() -> int:
             print(f"realtime  drive state at the end {s['state']}, faults "
                   f"{','.join(s['faults']) or 'none'}, trips {s['trips']}")
             print(f'realtime  measured bus load: {100 * bus_load(s, proto):.1f} %')
+            if args.compare_record:
+                rec = closed_loop(tmp, 'realtime', args.duration, 'bench_realtime_recorded',
+                                  record=True)
+                m = rec['motor_sim']
+                print(f"realtime  with the recorder: missed {m['missed']} "
+                      f"({_ratio(m['missed'], floor['late_over_1ms'])} the floor; without it "
+                      f"{s['missed']}), latency p99 {1e3 * m['latency_p99_s']:.3f} ms, trips "
+                      f"{m['trips']}; log {rec['files'].get('MCAP log', 'none')}")
             if args.compare_auto:
                 for label, doc in (('fixed predictor (true)', rt),
                                    ('auto', closed_loop(tmp, 'realtime', args.duration,

@@ -9,6 +9,7 @@ speed_controller:
     state_timeout: 0.02  # [s] no state this long -> zero command, enable=0
     speed_limit: 125.0  # [rad/s] largest |setpoint|; larger ones are clamped
     transfer_tau: 0.02  # [s] decay time of the bumpless-transfer offset (0: none)
+    observed_batch: 50  # [samples] rows per message of ~/observed (seq, stamp, shaped reference, speed, i_d, i_q, d1_hat, u_d, u_q of every sample it answered: what /speed, /iq, /id, /d1_hat carry, at 1/observed_batch of their message rate, so that a subscriber in another process costs the loop little); 0: not published
     publish_observed: true  # publish /speed, /iq, /id, /d1_hat per sample and, composed with the bridge (drive_stack), /drive/command for observers; false: not published (recorders see none of them; the loop is the same)
     delay_compensation: auto  # one-step predictor (control/delay.py): auto (where the drive's reports of the command it applied show one period of delay), true (always: a drive that applies each command from the next period), false (never)
     max_command_lag: 0  # [periods] the drive reports the command it applied: when it lags the sample it answered by more than this in 3 samples in a row, answer enable=0 until a sample reports it back within (the loop's dead time is then beyond what the predictor compensates); 0: off

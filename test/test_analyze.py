@@ -132,6 +132,72 @@ def test_rosbags_written_log_gives_the_same_metrics(tmp_path, capsys):
     assert header == ['metric', 'ours', 'rb', 'rb_2']   # side by side
 
 
+def write_observed(path, t, ref, w, load, iq, batch=50):
+    """Like closed_loop's real-time recorder: /speed_ref and /load_torque on change and
+    speed_controller/observed in batches of ``batch`` rows (the last one partial), each
+    batch logged a little after its last sample, out of step with the setpoints."""
+    from rclpy.serialization import serialize_message
+
+    from pmsm_control.nodes.observed import OBSERVED_FIELDS, ObservedBatch
+    with BagWriter(path) as bag:
+        for name in ('/speed_ref', '/load_torque'):
+            bag.add_topic(TopicInfo(name, 'std_msgs/msg/Float64', [qos_entry()], F64_HASH))
+        bag.add_topic(TopicInfo('/speed_controller/observed', 'std_msgs/msg/Float64MultiArray',
+                                [qos_entry()], ''))
+        b, last = ObservedBatch(batch), {}
+        for k, tk in enumerate(t):
+            ns = T0 + int(round(tk * 1e9))
+            for name, v in (('/speed_ref', ref[k]), ('/load_torque', load[k])):
+                if last.get(name) != v:
+                    bag.write(name, ns, f64(v))
+                    last[name] = v
+            row = dict(seq=1000 + k, stamp=ns * 1e-9, reference=ref[k], omega=w[k], i_d=0.0,
+                       i_q=iq[k], d1_hat=-1.0, u_d=0.5, u_q=2.0 + iq[k])
+            msg = b.add(*(row[f] for f in OBSERVED_FIELDS))
+            if msg is not None:
+                bag.write('/speed_controller/observed', ns + 3_000_000, serialize_message(msg))
+        if (msg := b.take()) is not None:
+            bag.write('/speed_controller/observed', ns + 3_000_000, serialize_message(msg))
+
+
+def test_a_log_of_observed_batches_gives_the_per_sample_logs_metrics(tmp_path, capsys):
+    """Real time records speed_controller/observed in place of /speed, /iq, /d1_hat,
+    /drive/command: the same trace, metrics and ripple as the per-sample log, each
+    value at its sample's stamp, not at the batch's log time."""
+    t, ref, w, load = synthetic()
+    iq = 1.0 + 0.1 * np.sin(2 * np.pi * 90 * t)
+    write_ours(tmp_path / 'ours', t, ref, w, load, iq=iq)
+    write_observed(tmp_path / 'obs', t, ref, w, load, iq, batch=47)    # 1500 = 31 x 47 + 43
+    code, out, err = run(capsys, tmp_path / 'ours', tmp_path / 'obs', '--json',
+                         tmp_path / 'm.json', '--csv', tmp_path / 'csv')
+    assert code == 0 and not err, err
+    ours, obs = json.loads((tmp_path / 'm.json').read_text())['logs']
+    # the stamps are float seconds since 1970: 0.24 us apart there, so times agree to 1 us
+    assert obs['metrics'] == pytest.approx(ours['metrics'], abs=1e-6)
+    for key in ('speed_ripple_p2p_rpm', 'iq_ripple_rms_a'):
+        assert obs['ripple'][key] == pytest.approx(ours['ripple'][key], rel=1e-9)
+    assert obs['ripple']['uq_chatter_v_per_s'] is not None     # u_q from the rows
+    import csv
+    with open(tmp_path / 'csv' / 'obs.csv', newline='') as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(t)
+    assert {float(r['d1_hat']) for r in rows} == {-1.0}
+    assert float(rows[-1]['u_q']) == pytest.approx(2.0 + iq[-1])
+
+
+def test_observed_with_another_layout_is_one_error_line(tmp_path, capsys):
+    from rclpy.serialization import serialize_message
+
+    from pmsm_control.nodes.true_state import pack_rows
+    with BagWriter(tmp_path / 'bad') as bag:
+        bag.add_topic(TopicInfo('/speed_ref', 'std_msgs/msg/Float64', [qos_entry()], F64_HASH))
+        bag.add_topic(TopicInfo('/speed_controller/observed', 'std_msgs/msg/Float64MultiArray',
+                                [qos_entry()], ''))
+        bag.write('/speed_ref', T0, f64(1.0))
+        bag.write('/speed_controller/observed', T0 + 1, serialize_message(pack_rows([])))
+    _expect_error(capsys, tmp_path / 'bad', match="expected rows of seq,stamp")
+
+
 def test_csv_and_plots(tmp_path, capsys):
     from pmsm_control.experiments.simulate import TRACE_COLUMNS
     t, ref, w, load = synthetic(duration=1.0)

@@ -418,12 +418,30 @@ def test_realtime_mode_runs_as_a_synchronous_drive_and_reports(ros_env, tmp_path
     the wall clock, with one period of delay and the predictor, stop everything
     and say in the report what happened."""
     out = tmp_path / 'run'
-    r = run_closed_loop(ros_env, '--scenario', 'step_600', '--mode', 'realtime', '--no-record',
+    r = run_closed_loop(ros_env, '--scenario', 'step_600', '--mode', 'realtime',
                         '--out', str(out), '--stall-timeout', '120')
     assert r.returncode == 0, r.stderr[-3000:]
     doc = json.loads((out / 'report.json').read_text())
+    # d1_hat from the controller's batches, one per answered sample
+    # (matched by seq; the first samples, before the drive is enabled, carry NaN)
+    assert not any('d1_hat left empty' in n for n in doc['notes']), doc['notes']
+    trace = np.genfromtxt(out / 'trace.csv', delimiter=',', names=True)
+    d1 = trace['d1_hat'][len(trace) // 10:]
+    assert np.isfinite(d1).mean() > 0.99 and np.ptp(d1[np.isfinite(d1)]) > 0
+    # the log holds no topic of one message per sample; analyze reads the batches
+    from mcap_helpers import rosbags_counts
+    from pmsm_control.logs.analyze import analyze_log
+    counts = rosbags_counts(out / 'log')
+    assert '/speed' not in counts and '/drive/state' not in counts, counts
+    assert 0 < counts['/speed_controller/observed'] <= doc['samples'] / 40, counts
+    res = analyze_log(str(out / 'log'))
+    assert res['from_observed'] == ['/speed', '/iq', '/id', '/d1_hat', '/drive/state',
+                                    '/drive/command']
+    assert res['status'].ok, res['status'].reason
+    # the log's speed is what motor_sim measured: the same samples as the trace's speed
+    assert abs(res['metrics']['response_time_s'] - doc['metrics']['closed_loop']['response_time_s']) < 0.01
     assert (doc['mode'], doc['transport'], doc['computation_delay']) == ('realtime', 'inproc', 1)
-    assert set(doc['exit_codes']) == {'drive_stack'} and doc['exit_codes']['drive_stack'] == 0
+    assert doc['exit_codes'] == {'drive_stack': 0, 'mcap_recorder': 0}, doc['exit_codes']
     stats = doc['motor_sim']
     assert stats['mode'] == 'realtime' and stats['periods'] >= 1000
     assert stats['realtime_priority'] == 51          # the inverter clock above the reader (50)

@@ -46,13 +46,18 @@ def rows_for(n, k0=PREROLL, load=None):
     return rows
 
 
+def answers(rows, seq=None, d1=None):
+    """The controller's (seq, omega, d1_hat) for every row: d1_hat = 1000 + k."""
+    k = rows[:, 0]
+    return (k if seq is None else seq, rows[:, 2], 1000.0 + k if d1 is None else d1)
+
+
 def test_trace_starts_after_the_preroll_and_aligns_d1_hat():
     rows = rows_for(SC.steps)
-    d1 = list(np.arange(SC.steps + PREROLL, dtype=float))
-    trace, notes = assemble_trace(rows[::-1].copy(), d1, SC)   # order does not matter
+    trace, notes = assemble_trace(rows[::-1].copy(), answers(rows), SC)   # any order
     assert notes == [] and len(trace) == SC.steps
     assert trace[0, COL['t']] == 0.0 and trace[0, COL['speed']] == rows[PREROLL, 2]
-    assert trace[0, COL['d1_hat']] == PREROLL                  # message of sample k0
+    assert trace[0, COL['d1_hat']] == 1000 + PREROLL           # the answer to sample k0
     assert trace[300, COL['speed_ref']] == 30.0 and trace[299, COL['speed_ref']] == 62.8
     assert trace[-1, COL['t']] == pytest.approx(1.599)
 
@@ -61,7 +66,8 @@ def test_missing_rows_mismatched_d1_hat_and_load_slips_are_noted():
     rows = rows_for(SC.steps)
     rows[PREROLL + 600, 8] = 0.0                                # load one sample late
     rows = np.delete(rows, [10, 11], axis=0)                   # two samples lost
-    trace, notes = assemble_trace(rows, [0.0] * 5, SC)
+    none = np.zeros(0)                                         # the controller answered none
+    trace, notes = assemble_trace(rows, (none, none, none), SC)
     text = ' | '.join(notes)
     assert '2 of 1600 samples missing' in text
     assert 'd1_hat left empty' in text and np.all(np.isnan(trace[:, COL['d1_hat']]))
@@ -70,13 +76,34 @@ def test_missing_rows_mismatched_d1_hat_and_load_slips_are_noted():
 
 def test_duplicate_rows_count_once():
     rows = rows_for(SC.steps)
-    trace, notes = assemble_trace(np.concatenate([rows, rows[:50]]), [], SC)
-    assert len(trace) == SC.steps and 'missing' not in ' '.join(notes)
+    trace, notes = assemble_trace(np.concatenate([rows, rows[:50]]), answers(rows), SC)
+    assert len(trace) == SC.steps and notes == []
+
+
+def test_answers_match_by_seq_whole_counter_turns_apart():
+    """The bridge unwraps from the first counter it hears: seq = k - m 256. Answers
+    that miss samples leave NaN there (noted); a law without observer (d1_hat NaN in
+    every answer) is no missing answer."""
+    rows = rows_for(SC.steps)
+    rows[:, 2] = np.sin(rows[:, 0] / 37.0)                     # speeds that tell turns apart
+    k = rows[:, 0]
+    keep = (k % 97) != 5                                       # some samples never answered
+    seq = k[keep] - 3 * 256
+    trace, notes = assemble_trace(rows, (seq, rows[keep, 2], 1000.0 + k[keep]), SC)
+    d1 = trace[:, COL['d1_hat']]
+    sk = np.arange(SC.steps) + PREROLL                         # motor_sim's k of each row
+    assert np.array_equal(np.isnan(d1), (sk % 97) == 5)
+    assert np.array_equal(d1[~np.isnan(d1)], 1000.0 + sk[(sk % 97) != 5])
+    missed = int(np.count_nonzero((sk % 97) == 5))
+    assert notes == [f'{missed} of {SC.steps} samples without an answer of the controller '
+                     '(d1_hat NaN there)']
+    trace, notes = assemble_trace(rows, answers(rows, d1=np.full(len(rows), np.nan)), SC)
+    assert notes == [] and np.all(np.isnan(trace[:, COL['d1_hat']]))
 
 
 def test_compare_and_metric_differences():
     rows = rows_for(SC.steps)
-    a, _ = assemble_trace(rows, [], SC)
+    a, _ = assemble_trace(rows, answers(rows), SC)
     b = a.copy()
     b[:, COL['speed']] += 0.01
     c = compare(a, b)

@@ -112,3 +112,29 @@ def test_serialized_messages_are_what_rclpy_reads_back():
     for v in (0.0, -1.25, math.inf):
         raw = ros_msgs.float64_serializer()(v)
         assert deserialize_message(raw, Float64).data == v and raw == serialize_message(Float64(data=v))
+
+
+def test_observed_batch_fills_takes_and_round_trips():
+    from pmsm_control.nodes.observed import OBSERVED_FIELDS, ObservedBatch, unpack_observed
+    b = ObservedBatch(3)
+    f = len(OBSERVED_FIELDS)
+    assert b.take() is None
+    assert b.add(*range(f)) is None and b.add(*range(f, 2 * f)) is None
+    msg = b.add(*range(2 * f, 3 * f))
+    rows = unpack_observed(msg)
+    assert rows.shape == (3, f) and rows.ravel().tolist() == list(range(3 * f))
+    assert b.take() is None                     # the full batch went with the message
+    b.add(*[1.5] * f)
+    assert unpack_observed(b.take()).shape == (1, f)
+
+
+def test_observed_layout_is_checked():
+    from pmsm_control.nodes.observed import ObservedBatch, unpack_observed
+    from pmsm_control.nodes.true_state import pack_rows
+    with pytest.raises(ValueError, match='observed: unexpected layout'):
+        unpack_observed(pack_rows([]))          # another table's label
+    b = ObservedBatch(1)
+    msg = b.add(*[0.0] * 9)
+    msg.data = msg.data[:-1]                    # one value short
+    with pytest.raises(ValueError, match='unexpected layout'):
+        unpack_observed(msg)

@@ -27,8 +27,9 @@ from conftest import Proc
 from pmsm_control.control.registry import CONTROLLERS
 from pmsm_control.drive_interface import DriveState, status_word
 from pmsm_control.model.pmsm import PMSM
-from pmsm_control.nodes.ros_msgs import (LOOP_QOS, SETPOINT_QOS, StateValues, pack_state,
-                                         unpack_command)
+from pmsm_control.nodes.observed import OBSERVED_FIELDS, unpack_observed
+from pmsm_control.nodes.ros_msgs import (LOOP_QOS, OBSERVED_QOS, SETPOINT_QOS, StateValues,
+                                         pack_state, unpack_command)
 
 TS = 1e-3
 ENABLED_WORD = float(status_word(DriveState.ENABLED, 0))
@@ -72,6 +73,12 @@ class Drive:
                                       lambda m: self.commands.append(unpack_command(m)), LOOP_QOS)
         self.joints = []
         self.node.create_subscription(JointState, '/joint_states', self.joints.append, 1000)
+        self.observed, self.d1 = [], []
+        self.node.create_subscription(Float64MultiArray, '/speed_controller/observed',
+                                      lambda m: self.observed.extend(unpack_observed(m)),
+                                      OBSERVED_QOS)
+        self.node.create_subscription(Float64, '/d1_hat', lambda m: self.d1.append(m.data),
+                                      OBSERVED_QOS)
         self.diag = {}
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.params = AsyncParameterClient(self.node, 'speed_controller')
@@ -152,8 +159,10 @@ class Drive:
         self.connect()
         assert all(r.successful for r in self.set(state_timeout=0.05)), 'state_timeout'
         self.wait_diag(lambda d: d['state'] in ('stale', 'waiting'), 'the node to wait')
-        results = self.set(**{**DEFAULTS, **params})
-        assert all(r.successful for r in results), [r.reason for r in results]
+        # at once: one at a time, p1 could be refused against the q1 a test left behind
+        values = [Parameter(k.replace('__', '.'), value=v) for k, v in {**DEFAULTS, **params}.items()]
+        result = self.call(self.params.set_parameters_atomically(values)).result
+        assert result.successful, result.reason
         return self.counters()
 
     def close(self):
@@ -425,3 +434,33 @@ def test_sigusr1_writes_every_threads_stack_and_the_node_goes_on(controller, dri
     assert controller.popen.poll() is None
     # still a working node: it answers a parameter read
     assert drive.get('controller') in CONTROLLERS
+
+
+def test_observed_batches_carry_every_answered_sample_with_its_seq(controller, drive):
+    """~/observed: observed_batch rows per message, one per answered sample, the same
+    values as the per-sample topics and the commands; a live change of the batch size
+    sends the partial batch first; 0 publishes none."""
+    drive.fresh_start(observed_batch=7)
+    drive.set_ref(30.0)
+    drive.wait_diag(lambda d: d['setpoint'] == '30', 'setpoint taken')
+    drive.observed.clear(), drive.d1.clear()
+    first = drive.seq
+    cmds = drive.run(40)                 # 5 full batches of 7 and 5 rows pending
+    drive.spin_until(lambda: len(drive.observed) >= 35 and len(drive.d1) >= 40, 30,
+                     '35 observed rows')
+    assert len(drive.observed) == 35     # the last 5 wait for their batch
+    assert all(r.successful for r in drive.set(observed_batch=0))
+    drive.spin_until(lambda: len(drive.observed) >= 40, 30, 'the partial batch')
+    rows = np.array(drive.observed)
+    col = {f: i for i, f in enumerate(OBSERVED_FIELDS)}
+    assert rows[:, col['seq']].tolist() == list(range(first, first + 40))
+    assert rows[:, col['u_q']].tolist() == [c.u_q for c in cmds]
+    assert rows[:, col['u_d']].tolist() == [c.u_d for c in cmds]
+    assert rows[:, col['d1_hat']].tolist() == drive.d1[-40:]
+    assert np.all(np.diff(rows[:, col['stamp']]) >= 0)
+    assert 0 < rows[-1, col['reference']] <= 30.0        # shaped towards the setpoint
+    drive.run(20)                                          # batch 0: nothing published
+    drive.spin_until(lambda: len(drive.d1) >= 60, 30, 'the per-sample topics')
+    assert len(drive.observed) == 40
+    assert all(r.successful for r in drive.set(observed_batch=50))
+    assert not drive.set(observed_batch=-1)[0].successful

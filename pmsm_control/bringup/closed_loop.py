@@ -239,7 +239,7 @@ def main(argv=None) -> int:
                         r.codes = shut_down(r.view, server=not several)
                 if several and b.get('can_server') is not None:
                     b.stop('can_server')
-            results = [(r, r.driver.all_rows(), list(r.driver.d1_hat)) for r in runs]
+            results = [(r, r.driver.all_rows(), r.driver.answered()) for r in runs]
     except BringupError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -252,9 +252,9 @@ def main(argv=None) -> int:
         if rclpy.ok():
             rclpy.try_shutdown()
     docs = []
-    for r, rows, d1 in results:
+    for r, rows, answered in results:
         if r.error is None:
-            docs.append(finish(r.setup, rows, d1, r.wall, r.codes))
+            docs.append(finish(r.setup, rows, answered, r.wall, r.codes))
             _print_axis(docs[-1], r.setup, r.wall, several)
     failed = [r for r, *_ in results if r.error is not None]
     if several:

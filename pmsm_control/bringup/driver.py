@@ -1,4 +1,5 @@
-"""closed_loop's own ROS node: setpoints out, motor_sim's true state and d1_hat in."""
+"""closed_loop's own ROS node: setpoints out, motor_sim's true state and the
+controller's ~/observed batches (d1_hat) in: no 1 kHz topic of another process."""
 from __future__ import annotations
 
 import threading
@@ -33,12 +34,13 @@ class Driver:
                                         ('run_until', run_until))}
         self._Float64 = Float64
         self.rows: list[np.ndarray] = []
-        self.d1_hat: list[float] = []
+        self.observed: list[np.ndarray] = []
         self.max_k = -1
         self.last_progress = time.monotonic()
         self._lock = threading.Lock()
         self.node.create_subscription(Float64MultiArray, true_state, self._on_rows, deep)
-        self.node.create_subscription(Float64, 'd1_hat', self._on_d1, deep)
+        from pmsm_control.nodes.observed import OBSERVED_TOPIC
+        self.node.create_subscription(Float64MultiArray, OBSERVED_TOPIC, self._on_observed, deep)
         # drive_bridge's own report of its lifecycle state and bus (its /diagnostics)
         self.bridge: dict[str, str] = {}
         # speed_controller's parameter services, for a scenario's live changes (made
@@ -57,8 +59,25 @@ class Driver:
                 self.max_k = max(self.max_k, int(rows[-1, 0]))
             self.last_progress = time.monotonic()
 
-    def _on_d1(self, msg) -> None:
-        self.d1_hat.append(msg.data)
+    def _on_observed(self, msg) -> None:
+        from pmsm_control.nodes.observed import unpack_observed
+        rows = unpack_observed(msg)
+        with self._lock:
+            self.observed.append(rows)
+
+    def answered(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(seq, omega, d1_hat) of every sample the controller answered, in seq order (a
+        sample answered twice, e.g. one the drive sent again, counts once: its last
+        answer); experiments/loop_compare.py matches them to motor_sim's rows."""
+        from pmsm_control.nodes.observed import OBSERVED_FIELDS
+        with self._lock:
+            rows = np.concatenate(self.observed) if self.observed else \
+                np.zeros((0, len(OBSERVED_FIELDS)))
+        col = {f: i for i, f in enumerate(OBSERVED_FIELDS)}
+        rows = rows[np.argsort(rows[:, col['seq']], kind='stable')]
+        seq = rows[:, col['seq']]
+        rows = rows[np.r_[seq[1:] != seq[:-1], True]] if len(seq) else rows
+        return rows[:, col['seq']], rows[:, col['omega']], rows[:, col['d1_hat']]
 
     def publish(self, name: str, value: float) -> None:
         m = self._Float64()

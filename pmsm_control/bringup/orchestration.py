@@ -20,23 +20,28 @@ def _unmet(drv: Driver, recorded: list[str] | None, intra: bool = False) -> list
     """Conditions of 'every node is up' that do not hold yet, in words; ``intra``: the
     controller and the bridge are connected inside drive_stack, not by subscriptions;
     ``recorded``: the recorder's topics, None without a recorder."""
+    from pmsm_control.nodes.observed import OBSERVED_TOPIC
     record = recorded is not None
+
+    def rec(topic: str) -> int:         # the recorder's subscription, where it takes topic
+        return 1 if record and topic in recorded else 0
     n = drv.node
-    rec = 1 if record else 0
     loop = 0 if intra else 1
     subs = {name: pub.get_subscription_count() for name, pub in drv.pub.items()}
     need = [
-        ('speed_controller subscribed to speed_ref', subs['speed_ref'] >= 1 + rec),
-        ('motor_sim subscribed to load_torque', subs['load'] >= 1 + rec),
+        ('speed_controller subscribed to speed_ref', subs['speed_ref'] >= 1 + rec('speed_ref')),
+        ('motor_sim subscribed to load_torque', subs['load'] >= 1 + rec('load_torque')),
         ('motor_sim subscribed to motor_sim/run_until', subs['run_until'] >= 1),
         ('motor_sim publishing motor_sim/true_state',
          n.count_publishers('motor_sim/true_state') >= 1),
+        ('speed_controller publishing speed_controller/observed',
+         n.count_publishers(OBSERVED_TOPIC) >= 1),
         ('drive_bridge publishing drive/state', n.count_publishers('drive/state') >= 1),
         ('speed_controller subscribed to drive/state',
-         n.count_subscribers('drive/state') >= loop + rec),
+         n.count_subscribers('drive/state') >= loop + rec('drive/state')),
         ('speed_controller publishing drive/command', n.count_publishers('drive/command') >= 1),
         ('drive_bridge subscribed to drive/command',
-         n.count_subscribers('drive/command') >= loop + rec),
+         n.count_subscribers('drive/command') >= loop + rec('drive/command')),
     ]
     if record:
         for topic in recorded:

@@ -10,9 +10,9 @@ import numpy as np
 from pmsm_control.bringup.run_setup import Setup
 
 
-def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
-           codes: dict) -> dict:
-    """Trace, offline run, metrics, report; returns the report document."""
+def finish(setup: Setup, drv_rows: np.ndarray, answered, wall: float, codes: dict) -> dict:
+    """Trace, offline run, metrics, report; returns the report document. ``answered``:
+    (seq, omega, d1_hat) of the samples the controller answered (Driver.answered)."""
     from pmsm_control.experiments.loop_compare import (assemble_trace, compare,
                                                        metric_differences, write_report)
     from pmsm_control.experiments.report import write_csv
@@ -20,7 +20,7 @@ def finish(setup: Setup, drv_rows: np.ndarray, d1_hat: list[float], wall: float,
     from pmsm_control.experiments.simulate import COL, TRACE_COLUMNS, simulate, trace_status
 
     sc, out = setup.scenario, setup.out
-    trace, notes = assemble_trace(drv_rows, d1_hat, sc, k0=setup.k0)
+    trace, notes = assemble_trace(drv_rows, answered, sc, k0=setup.k0)
     if setup.changes:      # live parameter changes: the node's own law, sample by sample
         from pmsm_control.experiments.live_changes import simulate_live
         offline_run = simulate_live(sc, setup.law_values, setup.motor, setup.limits)

@@ -22,7 +22,14 @@ VIRTUAL_CHANNEL = 'closed_loop'      # python-can virtual bus inside the drive_s
 REALTIME_SWITCH_INTERVAL = 0.0005    # s, drive_stack's GIL switch interval in real time
 # relative: the recorder resolves them in its namespace (the axis's); /clock is absolute
 RECORDED = ['speed_ref', 'load_torque', 'drive/state', 'drive/command', 'speed', 'iq',
-            'id', 'd1_hat', '/diagnostics', 'motor_sim/true_state', '/clock', 'joint_states']
+            'id', 'd1_hat', '/diagnostics', 'motor_sim/true_state', '/clock', 'joint_states',
+            'speed_controller/observed']
+#: in real time no topic of one message per sample: the recorder in another process
+#: would make every such write cost the loop thread (nodes/observed.py); the
+#: controller's batches carry what /speed, /iq, /id, /d1_hat and the drive's samples
+#: and commands do, and analyze reads them in their place
+REALTIME_RECORDED = ['speed_ref', 'load_torque', 'speed_controller/observed', '/diagnostics',
+                     'motor_sim/true_state']
 DEFAULT_SCENARIO = 'load_step_600'
 
 
@@ -161,7 +168,10 @@ class Setup:
         return self.sim_clock_wanted and self.mode == 'lockstep' and self.axis.count == 1
 
     def recorded(self) -> list[str]:
-        """The recorder's topics (/clock only where motor_sim publishes it)."""
+        """The recorder's topics (/clock only where motor_sim publishes it; in real time
+        only batched and occasional ones, REALTIME_RECORDED)."""
+        if self.mode == 'realtime':
+            return REALTIME_RECORDED
         return RECORDED if self.sim_clock() else [t for t in RECORDED if t != '/clock']
 
     def params(self, can_url: str | None = None) -> dict[str, dict]:

@@ -84,14 +84,56 @@ def segments(scenario: Scenario, cuts=()) -> list[Segment]:
                     value_at(scenario.load_torque, a, Ts)) for a, b in zip(starts, ends)]
 
 
-def assemble_trace(rows: np.ndarray, d1_hat: list[float], scenario: Scenario,
+COUNTER_TURN = 256      # the drive's sample counter is 8 bits (drive_can/counters.py)
+
+
+def answers_by_k(kk: np.ndarray, omega: np.ndarray, answered
+                 ) -> tuple[np.ndarray, np.ndarray, int | None]:
+    """The controller's answers to motor_sim's samples ``kk`` (sorted, unique): d1_hat
+    per sample (NaN where none), which samples were answered, and the seq offset used
+    (None: no answers).
+
+    ``answered``: (seq, omega, d1_hat) of the controller's answered samples. The seq is
+    the bridge's unwrapped counter, which starts at the first counter it hears, so
+    k = seq + m 256 for one whole m: the m that matches most answers to samples, then
+    the one whose measured speeds agree best with motor_sim's, then the smallest |m|
+    (0: the bridge heard sample 0, as in closed_loop).
+    """
+    seq, w_obs, d1 = (np.asarray(a, dtype=float) for a in answered)
+    d1_k, hit = np.full(len(kk), np.nan), np.zeros(len(kk), dtype=bool)
+    if not len(seq) or not len(kk):
+        return d1_k, hit, None
+    seq = seq.astype(np.int64)
+
+    def match(m):
+        target = seq + m * COUNTER_TURN
+        idx = np.clip(np.searchsorted(kk, target), 0, len(kk) - 1)
+        return idx, kk[idx] == target
+    lo = (int(kk[0]) - int(seq.max())) // COUNTER_TURN
+    hi = -(-(int(kk[-1]) - int(seq.min())) // COUNTER_TURN)
+    best = None
+    for m in range(lo, hi + 1):
+        idx, ok = match(m)
+        if ok.any():
+            key = (-int(ok.sum()), round(float(np.mean(np.abs(omega[idx[ok]] - w_obs[ok]))), 9),
+                   abs(m))
+            best = min(best, (key, m)) if best else (key, m)
+    if best is None:
+        return d1_k, hit, None
+    m = best[1]
+    idx, ok = match(m)
+    d1_k[idx[ok]], hit[idx[ok]] = d1[ok], True
+    return d1_k, hit, m * COUNTER_TURN
+
+
+def assemble_trace(rows: np.ndarray, answered, scenario: Scenario,
                    k0: int = PREROLL) -> tuple[np.ndarray, list[str]]:
     """Trace (TRACE_COLUMNS) of scenario samples 0..N-1 from motor_sim's rows, and notes.
 
     motor_sim's sample k is scenario sample k - k0 (t = (k - k0) Ts); earlier rows
-    (the pre-roll) are left out. ``d1_hat``: the controller's /d1_hat messages in
-    order, one per sample it answered from motor_sim's k = 0; used only if there is
-    exactly one per row (a message has no seq).
+    (the pre-roll) are left out. ``answered``: (seq, omega, d1_hat) of every sample the
+    controller answered (its ~/observed rows, bringup/driver.py), matched to the rows
+    by seq (``answers_by_k``); a row no answer matched has d1_hat NaN (noted).
     """
     notes = []
     Ts, n = scenario.control_period, scenario.steps
@@ -101,12 +143,15 @@ def assemble_trace(rows: np.ndarray, d1_hat: list[float], scenario: Scenario,
     keep = np.ones(len(kk), dtype=bool)
     keep[1:] = kk[1:] != kk[:-1]
     rows, kk = rows[keep], kk[keep]
-    if len(d1_hat) == len(rows):
-        d1_hat = list(d1_hat)[k0:] if len(rows) >= k0 else []
-    else:
-        notes.append(f'd1_hat left empty: {len(d1_hat)} /d1_hat messages for {len(rows)} samples')
-        d1_hat = None
-    rows, k = rows[kk >= k0], kk[kk >= k0] - k0
+    d1_hat, hit, offset = answers_by_k(kk, rows[:, R['omega']], answered)
+    run = kk >= k0
+    d1_hat, hit, rows, k = d1_hat[run], hit[run], rows[run], kk[run] - k0
+    if offset is None:
+        notes.append('d1_hat left empty: the controller answered no sample of '
+                     '/motor_sim/true_state')
+    elif (unanswered := int(np.count_nonzero(~hit))):
+        notes.append(f'{unanswered} of {len(k)} samples without an answer of the controller '
+                     f'(d1_hat NaN there)')
     missing = n - int(np.count_nonzero((k >= 0) & (k < n)))
     if missing:
         notes.append(f'{missing} of {n} samples missing from /motor_sim/true_state')
@@ -116,8 +161,7 @@ def assemble_trace(rows: np.ndarray, d1_hat: list[float], scenario: Scenario,
     for col, field in (('speed', 'omega'), ('i_d', 'i_d'), ('i_q', 'i_q'), ('u_d', 'u_d'),
                        ('u_q', 'u_q'), ('load_torque', 'load_torque')):
         out[:, COL[col]] = rows[:, R[field]]
-    if d1_hat is not None:
-        out[:, COL['d1_hat']] = d1_hat
+    out[:, COL['d1_hat']] = d1_hat
     planned = np.array([value_at(scenario.load_torque, int(i), Ts) for i in k])
     off = int(np.count_nonzero(np.abs(planned - out[:, COL['load_torque']]) > 1e-9))
     if off:

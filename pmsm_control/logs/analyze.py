@@ -41,6 +41,12 @@ the omega of ``/drive/state``), times are log (receive) times:
   the trace) are not judged. The table shows a failed log's status instead of its
   metrics; the JSON has ``status`` and ``reason`` per log.
 
+A log of ``speed_controller/observed`` (the controller's batches of every sample it
+answered, nodes/observed.py; what closed_loop records in real time) instead of the
+per-sample topics: its rows stand for whichever of /speed, /iq, /id, /d1_hat,
+/drive/state and /drive/command the log lacks, each row at the controller's stamp
+of its sample, and by seq where the drive's sample clock is used.
+
 Bad input (missing file, not MCAP, no /speed_ref or no speed) prints one
 ``error: ...`` line and exits 2; a truncated file is read up to its last complete
 chunk with a ``warning: ...`` line.
@@ -57,14 +63,15 @@ import numpy as np
 from pmsm_control.config_errors import ArgumentParser, ConfigError, check_number, exit_on_config_error
 from pmsm_control.drive_interface import C, COMMAND_LABEL, COMMAND_TOPIC, S, STATE_LABEL, \
     STATE_TOPIC
-from pmsm_control.logs.series import Log, read_log
+from pmsm_control.logs.series import F64, Log, Series, read_log, table_rows
 from pmsm_control.units import RPM_PER_RAD_S
 
 # The nodes' names are relative; a log of nodes in the root namespace has them so:
 STATE_TOPIC, COMMAND_TOPIC = '/' + STATE_TOPIC, '/' + COMMAND_TOPIC
 CLOCK_TOPIC = '/clock'   # absolute by convention, in every namespace
+OBSERVED_TOPIC = '/speed_controller/observed'
 NEEDED = ('/speed', '/speed_ref', '/load_torque', '/iq', '/id', '/d1_hat', STATE_TOPIC,
-          COMMAND_TOPIC, CLOCK_TOPIC)
+          COMMAND_TOPIC, CLOCK_TOPIC, OBSERVED_TOPIC)
 
 
 def _zoh(t_ns: np.ndarray, values: np.ndarray, base_ns: np.ndarray, before=np.nan):
@@ -82,6 +89,48 @@ def _array_column(log: Log, topic: str, label: str, index: int):
         raise ConfigError(f'{log.path}: {topic}', f'layout label {s.label!r}, expected '
                           f'{label!r} (drive_interface.py)')
     return s.t_ns, s.values[:, index]
+
+
+def observed_as_topics(log: Log) -> list[str]:
+    """Put the rows of speed_controller/observed in place of the per-sample topics the
+    log lacks (module docstring); the topics so made. One row per seq (a sample
+    answered twice: its first answer, as for /drive/command), in seq order."""
+    from pmsm_control.drive_interface import COMMAND_FIELDS, STATE_FIELDS
+    from pmsm_control.nodes.observed import OBSERVED_FIELDS
+
+    s = log.series.get(OBSERVED_TOPIC)
+    if s is None or s.count == 0:
+        return []
+    try:
+        rows = table_rows(s, OBSERVED_FIELDS)
+    except ValueError as exc:
+        raise ConfigError(log.path, str(exc)) from None
+    o = {f: i for i, f in enumerate(OBSERVED_FIELDS)}
+    rows = rows[np.argsort(rows[:, o['seq']], kind='stable')]
+    seq = rows[:, o['seq']]
+    rows = rows[np.r_[True, seq[1:] != seq[:-1]]]
+    t_ns = np.round(rows[:, o['stamp']] * 1e9).astype(np.int64)
+    made = []
+
+    def put(topic: str, series: Series) -> None:
+        if topic not in log.series or log.series[topic].count == 0:
+            log.series[topic] = series
+            made.append(topic)
+    for topic, field in (('/speed', 'omega'), ('/iq', 'i_q'), ('/id', 'i_d'),
+                         ('/d1_hat', 'd1_hat')):
+        put(topic, Series(topic, F64, t_ns, rows[:, o[field]].copy()))
+
+    def table(fields, label, values):
+        out = np.full((len(rows), len(fields)), np.nan)
+        for f, v in values.items():
+            out[:, fields.index(f)] = v
+        return Series('', 'std_msgs/msg/Float64MultiArray', t_ns, out, label)
+    col = {f: rows[:, o[f]] for f in OBSERVED_FIELDS}
+    put(STATE_TOPIC, table(STATE_FIELDS, STATE_LABEL, {f: col[f] for f in (
+        'seq', 'stamp', 'omega', 'i_d', 'i_q')}))
+    put(COMMAND_TOPIC, table(COMMAND_FIELDS, COMMAND_LABEL, {f: col[f] for f in (
+        'seq', 'stamp', 'u_d', 'u_q')}))
+    return made
 
 
 def _scalar(log: Log, topic: str):
@@ -241,6 +290,7 @@ def analyze_log(path: str, sample_period: float | None = None, limits=None,
     if ns:         # the axis's names as the root namespace's
         log.series = {t[len(ns):] if t.startswith(ns + '/') else t: s
                       for t, s in log.series.items()}
+    from_observed = observed_as_topics(log)
     if sample_period is not None:
         time_base = {'kind': 'sample_clock', 'sample_period': sample_period,
                      'from': '--sample-period'}
@@ -260,7 +310,7 @@ def analyze_log(path: str, sample_period: float | None = None, limits=None,
         raise ConfigError(str(path), f'cannot compute the metrics ({exc})') from None
     return {'path': str(path), 'trace': trace, 'metrics': metrics, 'ripple': ripple,
             'status': status, 'counts': log.counts, 'duration_s': float(trace['t'][-1]),
-            'time_base': time_base,
+            'time_base': time_base, 'from_observed': from_observed,
             'warnings': log.warnings, 'files': log.files}
 
 

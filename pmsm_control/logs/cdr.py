@@ -84,7 +84,9 @@ def float64(buf, start: int = 0, end: int | None = None) -> float:
 
 
 def float64_multiarray(buf, start: int = 0, end: int | None = None) -> tuple[str, list]:
-    """std_msgs/msg/Float64MultiArray -> (label of dim[0] or '', data)."""
+    """std_msgs/msg/Float64MultiArray -> (label, data); label: dim[0]'s, or '' without
+    dims; of a table (two dims, rows x fields: /motor_sim/true_state,
+    /speed_controller/observed) both, 'rows;<fields>'."""
     c = _Cursor(buf, start, len(buf) if end is None else end)
     labels = []
     for _ in range(c.u32()):
@@ -92,7 +94,7 @@ def float64_multiarray(buf, start: int = 0, end: int | None = None) -> tuple[str
         c.u32()  # size
         c.u32()  # stride
     c.u32()      # data_offset
-    return (labels[0] if labels else ''), c.f64_array()
+    return ';'.join(labels[:2]), c.f64_array()
 
 
 def diagnostic_array(buf, start: int = 0, end: int | None = None) -> dict:

@@ -29,8 +29,9 @@ class Series:
     """The messages of one topic: times [ns, log time] and decoded values.
 
     values: float64 array for Float64; (n, k) array for Float64MultiArray (plus
-    ``label``, the layout's dim[0] label); a list of dicts for DiagnosticArray; a list
-    of decoded objects for anything else.
+    ``label``, the layout's dim[0] label; ``rows;<fields>`` for a table, whose rows
+    ``table_rows`` gives), or a list of arrays where messages differ in length; a list
+    of dicts for DiagnosticArray; a list of decoded objects for anything else.
     """
 
     topic: str
@@ -112,8 +113,8 @@ class _Column:
         order = np.argsort(t, kind='stable')
         if self.type == F64:
             v = np.concatenate(self.v_blocks + [np.asarray(self.v_one, dtype=float)])[order]
-        elif self.type == ARRAY and len({b.shape[1] for b in self.v_blocks}
-                                        | {len(x) for x in self.v_one}) == 1:
+        elif self.type == ARRAY and len(widths := {b.shape[1] for b in self.v_blocks}
+                                        | {len(x) for x in self.v_one}) == 1 and 0 not in widths:
             k = self.v_blocks[0].shape[1] if self.v_blocks else len(self.v_one[0])
             v = np.vstack(self.v_blocks + [np.asarray(self.v_one, dtype=float)
                                            .reshape(-1, k)])[order]
@@ -121,6 +122,23 @@ class _Column:
             rows = [r for b in self.v_blocks for r in b] + self.v_one
             v = [rows[i] for i in order]
         return Series(topic, self.type, t[order], v, self.label, qos)
+
+
+def table_rows(s: Series, fields: tuple[str, ...]) -> np.ndarray:
+    """The rows (n, len(fields)) of a table topic (Float64MultiArray of rows x
+    ``fields``, e.g. speed_controller/observed), in log-time order of their messages;
+    ValueError if its layout is another."""
+    if s.type != ARRAY or s.label != 'rows;' + ','.join(fields):
+        raise ValueError(f'{s.topic}: layout {s.label!r}, expected rows of '
+                         f'{",".join(fields)}')
+    f = len(fields)
+    if s.count == 0:
+        return np.zeros((0, f))
+    flat = np.concatenate([np.asarray(v, dtype=float).ravel() for v in s.values]) \
+        if isinstance(s.values, list) else np.asarray(s.values, dtype=float).ravel()
+    if len(flat) % f:
+        raise ValueError(f'{s.topic}: {len(flat)} values, not whole rows of {f}')
+    return flat.reshape(-1, f)
 
 
 def read_log(path: str | Path, topics=None) -> Log:

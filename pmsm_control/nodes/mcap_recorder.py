@@ -9,8 +9,9 @@ main loop alternates ``spin_once`` with writing what is queued (logs/writer.py),
 one thread does everything: a separate writer thread was tried and starved the
 executor (each callback has to re-take the GIL from a busy writer, up to the 5 ms
 switch interval each time: 1-2 s stalls and lost messages at 9 topics x 1 kHz).
-A chunk is closed at least every ``chunk_interval`` s (what a SIGKILL can lose at
-most), files are split by size/duration. SIGINT, SIGTERM and node shutdown take
+A chunk is closed at least every ``chunk_interval`` - WRITE_GAP s, so that a SIGKILL
+loses at most the last ``chunk_interval`` s (the open chunk and what waits for its
+write), given the process gets the CPU; files are split by size/duration. SIGINT, SIGTERM and node shutdown take
 what DDS already delivered, then finish the file (summary, indexes, metadata.yaml).
 
 ``mcap_recorder --recover PATH`` (no ROS needed) turns the unfinished files of a
@@ -33,6 +34,10 @@ from pmsm_control.config_errors import EXIT_BAD_INPUT, ConfigError, check_number
 DEFAULT_TOPICS = ['speed', 'd1_hat', 'iq', 'speed_ref', 'id', 'drive/state',
                   'drive/command', '/diagnostics', 'load_torque']
 DRAIN_S = 0.5   # s, longest time spent taking already-delivered messages at shutdown
+#: s, the longest a received message waits for the main loop's next write (its
+#: spin_once timeout): a chunk closed ``chunk_interval`` after the last one would hold
+#: only what came in up to WRITE_GAP before, so chunks close that much earlier
+WRITE_GAP = 0.05
 
 
 def _message_class(type_name: str):
@@ -127,7 +132,9 @@ def _make_node():
                 reliability=self._reliable[reliable], durability=self._durable[durable])
             self._topic_info = TopicInfo
             self._seq: dict[str, int] = {}
-            self._next_flush = time.monotonic() + self.chunk_interval
+            # what a SIGKILL can lose: the open chunk, and what waits for its write
+            self._flush_period = max(self.chunk_interval - WRITE_GAP, 0.0)
+            self._next_flush = time.monotonic() + self._flush_period
             from pmsm_control.nodes.ros_msgs import steady_timer
             self.timer = steady_timer(self, period, self._discover)
             self.now = self._log_clock()
@@ -236,7 +243,7 @@ def _make_node():
                 now = time.monotonic()
                 if now >= self._next_flush:
                     w.flush()     # a complete chunk on disk at least every interval
-                    self._next_flush = now + self.chunk_interval
+                    self._next_flush = now + self._flush_period
             except Exception as exc:  # noqa: BLE001 - e.g. disk full: stop, say why
                 self.error = f'writing {w.bag_dir} failed: {exc}'
 
@@ -336,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         next_write = 0.0
         while not stop.is_set() and node.error is None and rclpy.ok():
-            spin(timeout_sec=0.05)
+            spin(timeout_sec=WRITE_GAP)
             # Write in batches (every 20 ms or 512 messages): spin_once returns after
             # each event, and a call per message would cost more than the write.
             if len(node.queue) >= 512 or time.monotonic() >= next_write:

@@ -9,7 +9,9 @@ Inside drive_stack the bridge calls the loop directly (``connect_direct``): no
 message on the loop path, the topics only for observers. For observers that read
 standard messages (Foxglove, PlotJuggler) it also publishes sensor_msgs/JointState on
 joint_states: the rotor's unwrapped angle, speed and estimated torque
-(control/joint_state.py). See docs/speed_controller.md.
+(control/joint_state.py). ~/observed carries every answered sample in batches
+(nodes/observed.py): for subscribers in other processes, which at one message per
+sample cost the loop thread. See docs/speed_controller.md.
 
     ros2 run pmsm_control speed_controller --ros-args --params-file config/speed_controller.yaml
 """
@@ -46,10 +48,12 @@ from pmsm_control.nodes.ros_msgs import (DIAGNOSTICS_QOS, LOOP_PUBLISHER_QOS, LO
                                          LayoutError, command_msg, command_serializer,
                                          command_values, diag_name, drain, feedback_from_state,
                                          float64_serializer, node_time, steady_timer)
+from pmsm_control.nodes.observed import ObservedBatch
 from pmsm_control.nodes.ros_params import declare
 
 #: loop-only settings: a change needs no new law
-_LOOP_ONLY = frozenset({'state_timeout', 'speed_limit', 'joint_name', 'publish_observed'})
+_LOOP_ONLY = frozenset({'state_timeout', 'speed_limit', 'joint_name', 'publish_observed',
+                        'observed_batch'})
 THROTTLE_S = 1.0     # throttled warnings: at most one per second per kind
 OPERATOR_TOPICS = ('speed', 'iq', 'id', 'd1_hat')     # relative: in the node's namespace
 #: the rotor as a joint (control/joint_state.py); relative, as joint_state_broadcaster's
@@ -76,6 +80,10 @@ class SpeedController(Node):
         self.op_pub = [self.create_publisher(Float64, name, OBSERVED_QOS)
                        for name in OPERATOR_TOPICS]
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, OBSERVED_QOS)
+        # every answered sample in batches (nodes/observed.py): the cheap way to watch
+        # the loop from another process
+        self.observed_pub = self.create_publisher(Float64MultiArray, '~/observed', OBSERVED_QOS)
+        self._observed = ObservedBatch(config.loop.observed_batch)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         # Observers get serialized messages (no Python message per sample).
         self._command_bytes = command_serializer()
@@ -211,7 +219,13 @@ class SpeedController(Node):
                 return
             self._write_command(cmd)
             self.loop_time.add(time.perf_counter_ns() - t0)
-            if not self.loop.config.loop.publish_observed:
+            loop = self.loop
+            if self._observed.size:
+                msg = self._observed.add(fb.seq, now, loop.law.reference.w, fb.omega, fb.i_d,
+                                         fb.i_q, loop.d1_hat, cmd.u_d, cmd.u_q)
+                if msg is not None:
+                    self.observed_pub.publish(msg)
+            if not loop.config.loop.publish_observed:
                 return
             # Operator topics after the command: they must not delay the inverter.
             f64, pubs = self._float64_bytes, self.op_pub
@@ -252,6 +266,12 @@ class SpeedController(Node):
             cmd = self.loop.check_stale(node_time(self._clock))
             if cmd is not None:
                 self._write_command(cmd)
+                self._flush_observed()       # the drive went silent: the rows so far
+
+    def _flush_observed(self) -> None:
+        msg = self._observed.take()
+        if msg is not None:
+            self.observed_pub.publish(msg)
 
     def destroy_node(self):
         self._stop_watchdog.set()
@@ -262,6 +282,7 @@ class SpeedController(Node):
     def disable_drive(self, why: str = '') -> None:
         """Publish zero voltage with enable=0 (shutdown); nothing if never talked to a drive."""
         with self._loop_lock:
+            self._flush_observed()           # the last rows, before the node goes
             cmd = self.loop.disable_command(node_time(self._clock))
             if cmd is None:
                 return
@@ -296,6 +317,9 @@ class SpeedController(Node):
             self.loop.reconfigure(config, law)    # a new law: taken over at the next sample
             if joint_bytes is not None:
                 self._joint_bytes = joint_bytes
+            if 'observed_batch' in changed:
+                self._flush_observed()
+                self._observed = ObservedBatch(config.loop.observed_batch)
             self.loop.count['param_changes_applied'] += 1
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{n}={values[n]!r}' for n in sorted(changed)))

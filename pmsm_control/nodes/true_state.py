@@ -22,19 +22,34 @@ TRUE_STATE_FIELDS = ROW_FIELDS
 TRUE_STATE_LABEL = ','.join(TRUE_STATE_FIELDS)
 
 
-def pack_rows(rows: list[tuple]) -> Float64MultiArray:
-    """/motor_sim/true_state: rows x TRUE_STATE_FIELDS, row-major."""
-    n, f = len(rows), len(TRUE_STATE_FIELDS)
+def pack_table(data, fields: tuple[str, ...]) -> Float64MultiArray:
+    """Rows x ``fields`` as one Float64MultiArray, row-major; ``data``: a flat sequence
+    of floats (array('d'), list) or rows; the column dimension is labelled with the
+    fields, so a reader can tell one table from another."""
+    f = len(fields)
+    flat = np.asarray(data, dtype=np.float64).ravel()
+    n = len(flat) // f
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label='rows', size=n, stride=n * f),
-                      MultiArrayDimension(label=TRUE_STATE_LABEL, size=f, stride=f)]
-    msg.data = np.asarray(rows, dtype=np.float64).ravel().tolist()
+                      MultiArrayDimension(label=','.join(fields), size=f, stride=f)]
+    msg.data = flat.tolist()
     return msg
+
+
+def unpack_table(msg: Float64MultiArray, fields: tuple[str, ...], topic: str) -> np.ndarray:
+    """Inverse of pack_table; ValueError if the layout is not ``fields``."""
+    dims = msg.layout.dim
+    if len(dims) != 2 or dims[1].label != ','.join(fields) or \
+            len(msg.data) != dims[0].size * dims[1].size:
+        raise ValueError(f'{topic}: unexpected layout')
+    return np.asarray(msg.data, dtype=np.float64).reshape(dims[0].size, dims[1].size)
+
+
+def pack_rows(rows: list[tuple]) -> Float64MultiArray:
+    """/motor_sim/true_state: rows x TRUE_STATE_FIELDS, row-major."""
+    return pack_table(rows, TRUE_STATE_FIELDS)
 
 
 def unpack_rows(msg: Float64MultiArray) -> np.ndarray:
     """Inverse of pack_rows; ValueError if the layout is not TRUE_STATE_FIELDS."""
-    dims = msg.layout.dim
-    if len(dims) != 2 or dims[1].label != TRUE_STATE_LABEL:
-        raise ValueError(f'{TRUE_STATE_TOPIC}: unexpected layout')
-    return np.asarray(msg.data, dtype=np.float64).reshape(dims[0].size, dims[1].size)
+    return unpack_table(msg, TRUE_STATE_FIELDS, TRUE_STATE_TOPIC)
