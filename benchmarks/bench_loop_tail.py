@@ -8,7 +8,7 @@ machine's floor, in one run.
 The bare 1 kHz SCHED_FIFO sleep loop of bench_closed_loop.py (the machine's floor:
 its wake-ups more than 1 ms late) and drive_stack in real time on python-can's
 virtual bus, pinned to the same CPU, SCHED_FIFO 50 for the inverter clock and the
-CAN reader, GIL switch interval 0.5 ms (closed_loop's real-time wiring), motor_sim
+CAN reader, GIL switch interval 0.1 ms (closed_loop's real-time wiring), motor_sim
 applying each command from the next period, built up part by part:
 
     inverter          motor_sim alone: its clock, the plant, the feedback frames
@@ -24,6 +24,8 @@ applying each command from the next period, built up part by part:
                       cannot preempt a thread of ours that holds the GIL
     full-clock51      the inverter clock above the CAN reader (51 against 50)
     full-floor-clock51  both
+    full-best-quiet   full-floor-clock51 with the observer topics not published: what
+                      publishing after the command costs the command's latency
     full-best-watched   full-floor-clock51 with a subscriber in another process to what
                       closed_loop's scenario driver takes (/d1_hat at 1 kHz, the true
                       state, /diagnostics): what a remote subscriber to a topic
@@ -53,6 +55,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from pmsm_control.bringup.processes import child_env, executable_dir  # noqa: E402
+from pmsm_control.bringup.run_setup import REALTIME_SWITCH_INTERVAL  # noqa: E402
 from pmsm_control.realtime import default_cpu  # noqa: E402
 
 sys.path.insert(0, str(REPO / 'benchmarks'))
@@ -69,6 +72,7 @@ VARIANTS = {
     'full-floor': (ALL, {'floor': 1}),
     'full-clock51': (ALL, {'clock': 51}),
     'full-floor-clock51': (ALL, {'floor': 1, 'clock': 51}),
+    'full-best-quiet': (ALL, {'floor': 1, 'clock': 51, 'quiet': True}),
     'full-best-watched': (ALL, {'floor': 1, 'clock': 51, 'watch': True}),
     'full-best-watched-quiet': (ALL, {'floor': 1, 'clock': 51, 'watch': True, 'quiet': True}),
 }
@@ -124,7 +128,8 @@ speed_controller:
 def run_stack(tmp: Path, name: str, nodes: str, duration: float, opts: dict) -> dict:
     f = params(tmp, name, opts.get('quiet', False), opts.get('clock', 50))
     cpu = default_cpu()
-    cmd = [str(executable_dir() / 'drive_stack'), '--nodes', nodes, '--switch-interval', '0.0005']
+    cmd = [str(executable_dir() / 'drive_stack'), '--nodes', nodes,
+           '--switch-interval', str(REALTIME_SWITCH_INTERVAL)]
     if cpu is not None:
         cmd += ['--cpu', str(cpu)]
     if opts.get('floor'):

@@ -19,7 +19,7 @@ from pmsm_control.realtime import MAX_PRIORITY
 NODES = ('motor_sim', 'drive_bridge', 'speed_controller')
 TRANSPORTS = ('inproc', 'remote')
 VIRTUAL_CHANNEL = 'closed_loop'      # python-can virtual bus inside the drive_stack process
-REALTIME_SWITCH_INTERVAL = 0.0005    # s, drive_stack's GIL switch interval in real time
+REALTIME_SWITCH_INTERVAL = 0.0001    # s, drive_stack's GIL switch interval in real time
 # relative: the recorder resolves them in its namespace (the axis's); /clock is absolute
 RECORDED = ['speed_ref', 'load_torque', 'drive/state', 'drive/command', 'speed', 'iq',
             'id', 'd1_hat', '/diagnostics', 'motor_sim/true_state', '/clock', 'joint_states',
@@ -205,6 +205,13 @@ class Setup:
         # resolves to without misses)
         ctrl['delay_compensation'] = {'true': True, 'false': False}.get(self.compensation,
                                                                         self.compensation)
+        if not lock:
+            # Real time: no per-sample observer topic (/speed, /iq, /id, /d1_hat,
+            # /joint_states, the composed loop's /drive/state and /drive/command): each
+            # publish runs on the loop thread after the command, holding the GIL while the
+            # inverter waits to take the command (bench_loop_tail.py full-best-quiet:
+            # latency p99 0.99 -> 0.64 ms). The driver and the recorder read ~/observed.
+            bridge['publish_observed'] = ctrl['publish_observed'] = False
         if lock:
             # Wall-clock watchdogs mean nothing while the simulated clock holds (and a
             # command timeout costs a disabled period after it, docs/drive_bridge.md):
