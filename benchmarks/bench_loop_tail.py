@@ -27,11 +27,14 @@ applying each command from the next period, built up part by part:
     full-best-quiet   full-floor-clock51 with the observer topics not published: what
                       publishing after the command costs the command's latency
     full-best-watched   full-floor-clock51 with a subscriber in another process to what
-                      closed_loop's scenario driver takes (/d1_hat at 1 kHz, the true
-                      state, /diagnostics): what a remote subscriber to a topic
-                      published on the loop thread costs
-    full-best-watched-quiet  the same, the observers not published (only the true
-                      state and diagnostics cross)
+                      closed_loop's scenario driver took (/d1_hat at 1 kHz) and takes
+                      (the true state, ~/observed, /diagnostics): what a remote
+                      subscriber to a topic published on the loop thread costs
+    full-best-watched-quiet  the same, the observers not published (only the batches,
+                      true state and ~/observed, 50 samples per message, and
+                      diagnostics cross): closed_loop's real-time wiring
+    full-best-watched-quiet-batch500  the same with 500 samples per batch: what the
+                      batches' writes cost
 
 For each: motor_sim's missed cycles (wake-ups more than one period late) as a ratio
 to the bare loop's late wake-ups in the same round, its lateness p99/max and, where a
@@ -75,6 +78,8 @@ VARIANTS = {
     'full-best-quiet': (ALL, {'floor': 1, 'clock': 51, 'quiet': True}),
     'full-best-watched': (ALL, {'floor': 1, 'clock': 51, 'watch': True}),
     'full-best-watched-quiet': (ALL, {'floor': 1, 'clock': 51, 'watch': True, 'quiet': True}),
+    'full-best-watched-quiet-batch500': (ALL, {'floor': 1, 'clock': 51, 'watch': True,
+                                               'quiet': True, 'batch': 500}),
 }
 
 #: the outside subscriber of the '-watched' variants (closed_loop's driver's topics)
@@ -91,6 +96,7 @@ got = [0]
 def cb(m): got[0] += 1
 n.create_subscription(Float64MultiArray, '/motor_sim/true_state', cb, deep)
 n.create_subscription(Float64, '/d1_hat', cb, deep)
+n.create_subscription(Float64MultiArray, '/speed_controller/observed', cb, deep)
 n.create_subscription(DiagnosticArray, '/diagnostics', cb, 100)
 print('watching', flush=True)
 try:
@@ -101,7 +107,7 @@ print('received', got[0], flush=True)
 '''
 
 
-def params(tmp: Path, name: str, quiet: bool, clock: int) -> Path:
+def params(tmp: Path, name: str, quiet: bool, clock: int, batch: int = 50) -> Path:
     stats = tmp / f'{name}.json'
     bus = "interface: virtual\n    channel: tail"
     text = f"""motor_sim:
@@ -110,6 +116,7 @@ def params(tmp: Path, name: str, quiet: bool, clock: int) -> Path:
     mode: realtime
     apply_at: next_period
     realtime_priority: {clock}
+    true_state_batch: {batch}
     stats_file: {stats}
 drive_bridge:
   ros__parameters:
@@ -119,6 +126,7 @@ drive_bridge:
 speed_controller:
   ros__parameters:
     publish_observed: {'false' if quiet else 'true'}
+    observed_batch: {batch}
 """
     f = tmp / f'{name}.yaml'
     f.write_text(text)
@@ -126,7 +134,7 @@ speed_controller:
 
 
 def run_stack(tmp: Path, name: str, nodes: str, duration: float, opts: dict) -> dict:
-    f = params(tmp, name, opts.get('quiet', False), opts.get('clock', 50))
+    f = params(tmp, name, opts.get('quiet', False), opts.get('clock', 50), opts.get('batch', 50))
     cpu = default_cpu()
     cmd = [str(executable_dir() / 'drive_stack'), '--nodes', nodes,
            '--switch-interval', str(REALTIME_SWITCH_INTERVAL)]

@@ -159,6 +159,10 @@ class Operator:
         rows = np.concatenate([b for _, b in batches])
         return rows, min(r - (b[-1, 1] + self.Ts) for r, b in batches if len(b))
 
+    def errors(self) -> dict[str, int]:
+        """Exceptions its callbacks raised (NodeSpinner.errors)."""
+        return dict(self._spinner.errors)
+
     def close(self) -> None:
         self._spinner.close()
 
@@ -391,8 +395,17 @@ class Soak:
         last_clear_try = -10.0
         probes: dict[str, tuple] = {}
         flood_active = 0
+        self._op_errors: set[str] = set()
+        self._dumped_own = False
         while True:
             t = self.now()
+            # the operator's own node: a callback that raised is a broken check
+            for what, n in op.errors().items():
+                if what not in self._op_errors:
+                    self._op_errors.add(what)
+                    self.ev.reported.append({'invariant': 'operator', 't': t, 'what':
+                                             f'a callback of the soak\'s own node raised '
+                                             f'{what} (traceback on stderr)'})
             if t >= s.duration and not self.live:
                 op.publish('load', 0.0)          # the run is over: the bench lets go
                 self.t_end = t
@@ -665,11 +678,18 @@ class Soak:
                     self.ev.checks['liveness'] = self.ev.checks.get('liveness', 0) + 1
                     probes.pop(node)
             elif now - t_sent > ANSWER_TIMEOUT:
-                # where it is stuck: its threads' stacks into its log (nodes/stacks.py)
+                # where it is stuck: its threads' stacks into its log (nodes/stacks.py),
+                # and the soak's own, once (its spinner may be the one that stopped)
                 try:
                     os.kill(c.popen.pid, DUMP_SIGNAL)
                 except OSError:
                     pass
+                if not self._dumped_own:
+                    import faulthandler
+                    print('soak: a node did not answer; the soak\'s own threads:',
+                          file=sys.stderr, flush=True)
+                    faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+                    self._dumped_own = True
                 self.ev.reported.append({'invariant': 'answering', 't': self.now(),
                                          'process': c.name, 'what': f'{node} did not answer '
                                          f'get_parameters within {ANSWER_TIMEOUT:g} s '
