@@ -218,3 +218,32 @@ def test_split_bag_cut_while_writing_its_last_file_recovers_every_file(tmp_path,
     assert log.series['/speed'].values.tolist() == [float(k) for k in range(kept)]
     assert rosbags_counts(bag) == {'/speed': kept}
     assert sum(node_counts(f)['channels']['/speed']['count'] for f in files) == kept
+
+
+def test_a_bag_that_ends_at_its_size_limit_has_no_empty_last_file(tmp_path):
+    """The size is reached at a flush and no message follows: the next file is opened
+    only with the next message, so none is left empty (seen in the recorder when its
+    last chunk filled the file just before SIGTERM)."""
+    from pmsm_control.logs.reader import McapFile
+    from pmsm_control.logs.writer import BagWriter, TopicInfo, qos_entry
+    bag = BagWriter(tmp_path / 'b', max_file_size=2000, compression='none')
+    bag.add_topic(TopicInfo('/x', 'std_msgs/msg/Float64', [qos_entry()], ''))
+    for k in range(200):
+        bag.write('/x', 1_000 + k, bytes(12))
+    bag.flush()                                     # past 2000 bytes: a split is due
+    bag.close()
+    files = sorted((tmp_path / 'b').glob('*.mcap'))
+    counts = []
+    for f in files:
+        mf = McapFile(f)
+        counts.append(sum(1 for _ in mf.messages()))
+        mf.close()
+    assert len(files) == 1 and counts == [200], counts
+    bag2 = BagWriter(tmp_path / 'c', max_file_size=2000, compression='none')
+    bag2.add_topic(TopicInfo('/x', 'std_msgs/msg/Float64', [qos_entry()], ''))
+    for k in range(200):
+        bag2.write('/x', 1_000 + k, bytes(12))
+    bag2.flush()
+    bag2.write('/x', 5_000, bytes(12))              # the next message opens the next file
+    bag2.close()
+    assert len(list((tmp_path / 'c').glob('*.mcap'))) == 2

@@ -218,6 +218,11 @@ class Setup:
             # longer than any hold of a loaded machine.
             bridge.update(command_timeout=30.0, feedback_timeout=30.0)
             ctrl['state_timeout'] = 10.0
+            # and motor_sim waits as long for an answer before it runs a period without
+            # one (which voids the comparison): 200 resends of 0.1 s, the stall timeout's
+            # 20 s, not 0.6 s (a fresh clone's make test, remote transport, once stalled
+            # past that)
+            motor_sim['lockstep.max_resends'] = 200
         # One axis in lockstep: motor_sim publishes /clock at t = k Ts and the nodes (and
         # the log) follow it. /clock is absolute, one per ROS graph, while each axis's
         # lockstep loop keeps its own sample clock: with several axes their /clock

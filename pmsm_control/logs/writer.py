@@ -147,6 +147,7 @@ class BagWriter:
         self._channels: dict[str, int] = {}
         self._writer: McapFileWriter | None = None
         self._stream = None
+        self._split_due = False      # the size is reached: a new file at the next message
         self._open_file()
 
     # -- files ---------------------------------------------------------------
@@ -192,6 +193,7 @@ class BagWriter:
         while writing it leaves a bag whose metadata names every file (recover.py)."""
         self._close_file()
         self._open_file()
+        self._split_due = False
         self.write_metadata_yaml()
 
     # -- writing -------------------------------------------------------------
@@ -209,8 +211,8 @@ class BagWriter:
               sequence: int = 0) -> None:
         """Append one serialized (CDR) message of a declared topic."""
         current = self.files[-1]
-        if (self.max_file_duration_ns and current.start_ns is not None
-                and log_time_ns - current.start_ns >= self.max_file_duration_ns):
+        if self._split_due or (self.max_file_duration_ns and current.start_ns is not None
+                               and log_time_ns - current.start_ns >= self.max_file_duration_ns):
             self.split()
             current = self.files[-1]
         self._writer.add_message(self._channels[topic], log_time_ns, data,
@@ -232,9 +234,11 @@ class BagWriter:
         self._check_size()
 
     def _check_size(self) -> None:
+        # The next file is opened with the next message, not now: a bag that ends
+        # right after the size is reached (a flush, then no message) gets no empty file.
         if self.max_file_size and self._writer.tell() >= self.max_file_size \
                 and self.files[-1].count:
-            self.split()
+            self._split_due = True
 
     def close(self) -> None:
         """Finish the current file (summary, indexes) and write metadata.yaml."""
