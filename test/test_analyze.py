@@ -34,6 +34,14 @@ def synthetic(dt=1e-3, duration=1.5):
     return t, ref, w + bump(0.8, DROP) + bump(1.2, RISE), load
 
 
+def write_on_change(bag, last: dict, ns: int, values: dict) -> None:
+    """Each Float64 topic of ``values`` written when its value changed (setpoints)."""
+    for name, v in values.items():
+        if last.get(name) != v:
+            bag.write(name, ns, f64(v))
+            last[name] = v
+
+
 def write_ours(path, t, ref, w, load, iq=None):
     """Like the recorder: /speed every sample, /speed_ref and /load_torque on change."""
     f64_topics = ['/speed', '/speed_ref', '/load_torque', '/iq', '/d1_hat']
@@ -43,10 +51,7 @@ def write_ours(path, t, ref, w, load, iq=None):
         last = {}
         for k, tk in enumerate(t):
             ns = T0 + int(round(tk * 1e9))
-            for name, v in (('/speed_ref', ref[k]), ('/load_torque', load[k])):
-                if last.get(name) != v:
-                    bag.write(name, ns, f64(v))
-                    last[name] = v
+            write_on_change(bag, last, ns, {'/speed_ref': ref[k], '/load_torque': load[k]})
             bag.write('/speed', ns, f64(w[k]))
             bag.write('/iq', ns, f64(0.0 if iq is None else iq[k]))
             bag.write('/d1_hat', ns, f64(-1.0))
@@ -147,10 +152,7 @@ def write_observed(path, t, ref, w, load, iq, batch=50):
         b, last = ObservedBatch(batch), {}
         for k, tk in enumerate(t):
             ns = T0 + int(round(tk * 1e9))
-            for name, v in (('/speed_ref', ref[k]), ('/load_torque', load[k])):
-                if last.get(name) != v:
-                    bag.write(name, ns, f64(v))
-                    last[name] = v
+            write_on_change(bag, last, ns, {'/speed_ref': ref[k], '/load_torque': load[k]})
             row = dict(seq=1000 + k, stamp=ns * 1e-9, reference=ref[k], omega=w[k], i_d=0.0,
                        i_q=iq[k], d1_hat=-1.0, u_d=0.5, u_q=2.0 + iq[k])
             msg = b.add(*(row[f] for f in OBSERVED_FIELDS))
