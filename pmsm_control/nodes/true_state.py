@@ -6,6 +6,8 @@ per std_msgs/Float64MultiArray; the closed_loop driver builds its trace from the
 """
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -32,7 +34,9 @@ def pack_table(data, fields: tuple[str, ...]) -> Float64MultiArray:
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label='rows', size=n, stride=n * f),
                       MultiArrayDimension(label=','.join(fields), size=f, stride=f)]
-    msg.data = flat.tolist()
+    # array('d'): rclpy takes its buffer as it is (a list would be converted float by
+    # float, on the loop thread for ~/observed and on the inverter clock for true_state)
+    msg.data = array('d', flat.tobytes())
     return msg
 
 
