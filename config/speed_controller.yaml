@@ -12,7 +12,7 @@ speed_controller:
     observed_batch: 50  # [samples] rows per message of ~/observed (seq, stamp, shaped reference, speed, i_d, i_q, d1_hat, u_d, u_q of every sample it answered: what /speed, /iq, /id, /d1_hat carry, at 1/observed_batch of their message rate, so that a subscriber in another process costs the loop little); 0: not published
     publish_observed: true  # publish /speed, /iq, /id, /d1_hat per sample and, composed with the bridge (drive_stack), /drive/command for observers; false: not published (recorders see none of them; the loop is the same)
     delay_compensation: auto  # one-step predictor (control/delay.py): auto (where the drive's reports of the command it applied show one period of delay), true (always: a drive that applies each command from the next period), false (never)
-    max_command_lag: 0  # [periods] the drive reports the command it applied: when it lags the sample it answered by more than this in 3 samples in a row, answer enable=0 until a sample reports it back within (the loop's dead time is then beyond what the predictor compensates); 0: off
+    max_command_lag: 0  # [periods] the drive reports the command it applied: when it lags the sample it answered by more than this in 3 samples in a row, answer enable=0 until 3 samples in a row report it back within (the loop's dead time is then beyond what the predictor compensates); 0: off
     joint_name: motor  # the rotor's name in /joint_states (sensor_msgs/JointState: unwrapped mechanical angle, speed, estimated torque; control/joint_state.py)
     motor:
       R_s: 0.92  # stator phase resistance [Ohm]

@@ -111,14 +111,35 @@ def test_samples_commands_and_their_checks(setup):
     sent = commands(inv)
     got = [c for c in sent if c.enable]
     assert [(c.answers, c.u_d, c.u_q) for c in got] == [(0, 1.0, 2.0), (1, 327.67, 0.0)]
-    # the inverter's applied report maps back to the seq its command answered; a disable
-    # frame, a counter never sent and one that cannot have acted yet map to none (-1)
+    # the inverter's applied report maps back to the seq its command answered; the
+    # bridge's own disable frame, a counter never sent and one that cannot have acted
+    # yet map to none (-1)
     assert link.applied_seq(got[0].counter, 2) == 0 and link.applied_seq(got[1].counter, 2) == 1
     off = [c.counter for c in sent if not c.enable]
     assert off and link.applied_seq(off[0], 2) == -1
     assert link.applied_seq(200, 2) == -1 and link.applied_seq(got[1].counter, 1) == -1
     assert link.applied_seq(got[0].counter, 2 + 128) == -1      # another counter epoch
     assert link.latency_percentiles() is not None
+
+
+def test_a_disable_that_answers_a_sample_maps_back_to_it(setup):
+    """The controller's enable=0 answer is a command for its sample like any other: the
+    inverter's applied report of it maps back to that seq (the controller watches the
+    link's lag with the gates off, speed_loop.py), where the bridge's own disable does
+    not; so do the disable frames answering the controller while the bridge holds."""
+    link, inv, samples = setup
+    link.set_forwarding(True)
+    for k in range(3):
+        feed(inv, k)
+    wait_for(lambda: len(samples) == 3, 5, what='three samples')
+    assert link.command(0, 0.0, 0.0, False) is None
+    link.disable()                                   # held: answered with disable frames
+    assert link.command(1, 1.0, 2.0, True) is None
+    sent = commands(inv)
+    # the controller's disable for seq 0, the bridge's own (~/disable), the held answer
+    # to seq 1
+    assert [(c.enable, link.applied_seq(c.counter, 2)) for c in sent] == \
+        [(False, 0), (False, -1), (False, 1)], sent
 
 
 def test_command_timeout_holds_the_drive_disabled_and_reports_warn(manual):

@@ -11,6 +11,8 @@ namespace; /axis0/load_torque has no publisher here, so it is not in the bag).
 """
 from __future__ import annotations
 
+import time
+
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -74,9 +76,17 @@ def test_nodes_under_a_namespace_run_the_loop_and_record_it(ros, axis):
             assert node.count_subscribers(f'/{topic}') == 0, topic
         msg = Float64()
         msg.data = 30.0
-        ref.publish(msg)
-        spin_until(lambda: len(speed) > 50 and abs(speed[-1] - 30.0) < 0.5, 120,
-                   f'{NS}/speed to follow {NS}/speed_ref to 30 rad/s')
+        # Published again every 0.5 s until the speed follows: that this node sees the
+        # recorder's reader does not mean the recorder has matched this writer yet
+        # (discovery is per side), and a setpoint sent before that match is not recorded.
+        sent = [float('-inf')]
+
+        def followed():
+            if time.monotonic() - sent[0] > 0.5:
+                ref.publish(msg)
+                sent[0] = time.monotonic()
+            return len(speed) > 50 and abs(speed[-1] - 30.0) < 0.5
+        spin_until(followed, 120, f'{NS}/speed to follow {NS}/speed_ref to 30 rad/s')
         spin_until(lambda: {'axis0/drive_bridge: CAN drive link', 'axis0/motor_sim: inverter',
                             'axis0/speed_controller: control loop'} <= diags, 30,
                    'the three status names with the namespace on /diagnostics')

@@ -131,8 +131,9 @@ def test_a_spinning_rotor_is_caught_without_a_current_spike():
 
 def test_a_drive_applying_commands_too_late_is_held_off():
     """max_command_lag: the drive's report of the command it applied lags the sample
-    by more than the bound in 3 samples in a row -> enable=0 until a report is back
-    within it; one late sample (a missed latch) is not enough; 0: off."""
+    by more than the bound in 3 samples in a row -> enable=0 until 3 reports in a row
+    are back within it (the disable answers report too); one late sample (a missed
+    latch) is not enough to hold, one quick one not enough to end the hold; 0: off."""
     def run(limit, lags, state=DriveState.ENABLED):
         loop, events, _ = make(max_command_lag=limit)
         out = []
@@ -140,9 +141,10 @@ def test_a_drive_applying_commands_too_late_is_held_off():
             fb = feedback(k, state=state, applied=k - 1 - lag)
             out.append(loop.update(fb, 0.0).enable)
         return out, loop, events
-    out, loop, events = run(4, [1, 6, 1, 6, 6, 6, 6, 1, 1])
-    assert out == [True, True, True, True, True, False, False, True, True]
-    assert loop.count['lag_holds'] == 2
+    out, loop, events = run(4, [1, 6, 1, 6, 6, 6, 6, 1, 1, 6, 1, 1, 1, 1])
+    assert out == [True, True, True, True, True, False, False, False, False, False,
+                   False, False, True, True]
+    assert loop.count['lag_holds'] == 7
     assert any(key == 'lag_holds' for _, _, key in events)
     # gates off (no report, applied -1): held LAG_HOLD samples, then enabled to probe
     loop, _, _ = make(max_command_lag=4)
@@ -154,8 +156,8 @@ def test_a_drive_applying_commands_too_late_is_held_off():
     out, _, _ = run(0, [1, 6, 6, 6, 6])                       # off
     assert out == [True] * 5
     # held off whatever the drive's state: a disabled drive is not re-enabled
-    out, _, _ = run(4, [9, 9, 9, 9, 1], state=DriveState.DISABLED)
-    assert out == [True, True, False, False, True]
+    out, _, _ = run(4, [9, 9, 9, 9, 1, 1, 1], state=DriveState.DISABLED)
+    assert out == [True, True, False, False, False, False, True]
 
 
 def test_stale_state_disables_then_the_next_sample_restarts():

@@ -34,9 +34,11 @@ and writes the returned ``DriveCommand`` to the drive. What the loop decides:
   period just measured) goes to the law as the lag L = seq - 1 - applied, which
   ``delay_compensation: auto`` uses (control/delay.py); with ``max_command_lag`` set,
   an L beyond it in ``LAG_SAMPLES`` samples in a row answers enable=0 (``lag_holds``)
-  until a sample reports L within it (with the gates off there is no report: after
-  ``LAG_HOLD`` samples the drive is enabled again, which probes the link), and the
-  law restarts from there.
+  until ``LAG_SAMPLES`` samples in a row report L within it, and the law restarts
+  from there. The disable answers report their lag too (the bridge maps a disable
+  frame that answers a sample back to it), so the link is watched with the gates
+  off; only where no report comes at all (a drive or bridge that does not map
+  them) is the drive enabled again after ``LAG_HOLD`` samples to probe the link.
 
 Every event is counted in ``count`` and reported through ``on_event(level, text,
 throttle_key)`` (the node logs it). Not thread-safe by itself: the node serializes
@@ -63,10 +65,12 @@ COUNTERS = ('samples', 'seq_gaps', 'dropped_reordered', 'dropped_duplicate', 'se
             'param_changes_rejected')
 
 #: samples in a row whose applied command lags more than max_command_lag before the
-#: loop holds the drive off (one late sample is a missed latch, not a slow link)
+#: loop holds the drive off (one late sample is a missed latch, not a slow link), and
+#: samples in a row within it before the hold ends (one quick answer in a slow spell
+#: is not a link that has come back: enabling on it enabled into the next late spell)
 LAG_SAMPLES = 3
-#: samples the drive is then held off with no report (gates off) before it is enabled
-#: again to see whether the link has come back
+#: samples the drive is held off with no report at all before it is enabled again to
+#: see whether the link has come back
 LAG_HOLD = 50
 
 #: on_event(level, text, throttle_key): level 'info', 'warning' or 'error'; events
@@ -97,6 +101,7 @@ class SpeedLoop:
         self.faults = 0
         self._need_restart = True    # first sample (and after any fault)
         self._late_run = 0           # samples in a row whose applied command lags too far
+        self._good_run = 0           # samples in a row within it (the hold ends at LAG_SAMPLES)
 
     @property
     def last_seq(self) -> int | None:
@@ -130,11 +135,15 @@ class SpeedLoop:
         limit = self.config.loop.max_command_lag
         if limit and lag is not None and lag > limit:
             self._late_run += 1
+            self._good_run = 0
         elif lag is not None:
-            self._late_run = 0
+            self._good_run += 1
+            if self._late_run < LAG_SAMPLES or self._good_run >= LAG_SAMPLES:
+                self._late_run = 0
         elif self._late_run >= LAG_SAMPLES:
-            # gates off: no report (applied -1) to see the link come back by; after
-            # LAG_HOLD samples the drive is enabled again, which probes it
+            # no report (applied -1) to see the link come back by; after LAG_HOLD
+            # samples the drive is enabled again, which probes it
+            self._good_run = 0
             self._late_run += 1
             if self._late_run >= LAG_SAMPLES + LAG_HOLD:
                 self._late_run = 0

@@ -207,8 +207,10 @@ class DriveLink:
     # ---- transmission ---------------------------------------------------------------
     def _send(self, encode: Callable[[int], tuple[int, bytes]], answers_seq: int = -1) -> bool:
         """One command frame with the next counter; ``answers_seq``: the sample seq it
-        answers where it is an enabling command (-1: a disable frame), kept by counter
-        so that the inverter's ``applied`` report maps back to it (``applied_seq``)."""
+        answers (-1: the bridge's own disable frame, which answers none), kept by
+        counter so that the inverter's ``applied`` report maps back to it
+        (``applied_seq``). A disable frame that answers a sample maps back too: the
+        controller then sees the link's lag while the gates are off."""
         with self._tx_lock:
             bus = self._bus
             if bus is None:
@@ -341,7 +343,7 @@ class DriveLink:
                 # The one check of the voltage: the codec refuses NaN/inf (and clamps
                 # a finite value to the DBC's range, counted below).
                 sent = self._send(lambda k: self.proto.encode_command(
-                    k, answers, u_d, u_q, enable, clamp=True), k if enable else -1)
+                    k, answers, u_d, u_q, enable, clamp=True), k)
             except SignalRangeError as exc:
                 reason = str(exc)
             else:
@@ -370,7 +372,7 @@ class DriveLink:
     def _answer_disabled(self, k: int) -> str | None:
         """A valid command while held: a disable frame answering the same sample."""
         answers = self._rx[k % _RING][1]
-        if not self._send(lambda c: self.proto.disable_command(c, answers)):
+        if not self._send(lambda c: self.proto.disable_command(c, answers), k):
             self.counters['commands_dropped'] += 1
             return 'bus down'
         self.counters['commands_held'] += 1
@@ -402,9 +404,10 @@ class DriveLink:
 
     def applied_seq(self, counter: int, seq: int) -> int:
         """The seq answered by the command frame with ``counter`` that the inverter
-        reports applied at sample ``seq``; -1 if none: a disable frame, a counter this
-        link never sent, or one that cannot have acted then (not older than ``seq``, or
-        more than half the counter range behind it: another epoch of the counter)."""
+        reports applied at sample ``seq``; -1 if none: the bridge's own disable frame
+        (one that answers no sample), a counter this link never sent, or one that
+        cannot have acted then (not older than ``seq``, or more than half the counter
+        range behind it: another epoch of the counter)."""
         a = self._tx_answers[counter % COUNTER_MODULO]
         if a < 0 or not 0 < seq - a < COUNTER_MODULO // 2:
             return -1

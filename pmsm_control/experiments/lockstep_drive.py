@@ -43,7 +43,7 @@ def run(delay_compensation, apply_at='next_period', latch_miss=0.0, seed=1,
         fb = DriveFeedback(s.k, s.t, s.omega, s.theta, s.i_d, s.i_q, s.u_dc,
                            DriveState(s.state), s.faults, a)
         cmd = loop.update(fb, s.t)
-        answers[counter] = cmd.seq if cmd.enable else -1
+        answers[counter] = cmd.seq
         queue.append(ReceivedCommand(s.k % COUNTER_MODULO, cmd.u_d, cmd.u_q, cmd.enable,
                                      0.0, counter))
         counter = (counter + 1) % COUNTER_MODULO
