@@ -36,7 +36,11 @@ from pmsm_control.soak.fault_bus import KEY_ENV
 from pmsm_control.soak.invariants import Events, Loss
 from pmsm_control.soak.schedule import RESTARTS, Plan, Settings, value_at
 
-RECORDED = ['/speed_ref', '/load_torque', '/drive/state', '/drive/command', '/diagnostics',
+#: what the recorder records: the operator's inputs, the controller's batches of its
+#: answered samples and the true state, as a real-time loop is recorded
+#: (docs/closed_loop.md): a subscriber in another process to a per-sample topic
+#: costs the loop every write (docs/drive_stack.md)
+RECORDED = ['/speed_ref', '/load_torque', '/speed_controller/observed', '/diagnostics',
             '/motor_sim/true_state']
 BUS_FAULTS = ('corrupt', 'drop', 'duplicate', 'delay', 'reorder', 'babble', 'bus_off')
 PROBE_PERIOD = 1.0         # s between liveness probes of one node
