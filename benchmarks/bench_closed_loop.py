@@ -232,6 +232,10 @@ def main() -> int:
             print(f"realtime  {s['periods']} periods in {s['wall_s']:.1f} s: missed cycles "
                   f"{s['missed']} (target 0), lateness p50 {1e3 * s['lateness_p50_s']:.3f} ms "
                   f"p99 {1e3 * s['lateness_p99_s']:.3f} ms max {1e3 * s['lateness_max_s']:.3f} ms")
+            if 'send_lateness_p99_s' in s:
+                print(f"realtime  feedback on the bus after its deadline: p99 "
+                      f"{1e3 * s['send_lateness_p99_s']:.3f} ms, max "
+                      f"{1e3 * s['send_lateness_max_s']:.3f} ms")
             print(f"realtime  missed / the bare loop's late wake-ups: {s['missed']} / "
                   f"{floor['late_over_1ms']} = {_ratio(s['missed'], floor['late_over_1ms'])} "
                   f"(target <= 1.2 x the floor + a handful)")

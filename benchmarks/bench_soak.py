@@ -39,7 +39,9 @@ def main() -> int:
           f"(seed {args.seed}, {args.layout}), {sum(doc['checks'].values())} checks, "
           f"{len(doc['violations'])} violations; wall {doc['wall_s']:.0f} s; "
           f"load average after: {os.getloadavg()[0]:.1f}")
-    print(f"baseline (setpoint change, no fault): p50 {base if base is None else round(base, 3)} s")
+    print('baseline (setpoint change, no fault): ' + (
+        f'p50 {base:.3f} s' if base is not None else
+        'none: every setpoint change of this run met a fault or its recovery'))
     print('| kind | injected | p50 [s] | p99 [s] | max [s] | p50 / baseline |')
     print('|---|---|---|---|---|---|')
     for kind, n in doc['faults_by_kind'].items():

@@ -277,6 +277,28 @@ def test_realtime_applies_commands_with_their_arrival_offset_and_counts_overruns
     assert loop.missed == 1 and inv.k == 3 and bus.sent[-1].k == 3
 
 
+def test_realtime_idle_slot_runs_once_after_the_answer_or_at_half_the_period():
+    """on_idle (motor_sim's true-state batches): once per period, where it delays
+    nothing: after the command answering the period's sample, else half a period
+    before the deadline; never between the deadline and the feedback."""
+    bus = Bus(answer=False)
+    inv = make()
+    when = []
+    loop = RealtimeLoop(inv, bus.send, bus.receive, now=bus.now,
+                        on_idle=lambda: when.append((bus.t, inv.k, len(bus.sent))))
+    loop.start()
+    bus.queue = [ReceivedCommand(0, 0.0, 8.0, True, 0.2e-3)]
+    bus.t = 0.2e-3
+    loop.period()                                    # answered at 0.2 ms: idle then
+    assert when == [(pytest.approx(0.2e-3), 0, 1)]
+    loop.period()                                    # no answer: at 1.5 ms
+    assert len(when) == 2 and when[1] == (pytest.approx(1.5e-3), 1, 2)
+    bus.queue = [ReceivedCommand(1, 0.0, 8.0, True, 2.1e-3)]   # late: answers sample 1
+    loop.period()
+    assert len(when) == 3 and when[2][0] == pytest.approx(2.5e-3)
+    assert loop.send_lateness == [pytest.approx(0.0)] * 3 and loop.missed == 0
+
+
 def test_load_interlock_lets_go_of_a_coasting_rotor():
     """load_interlock: T_L acts only while ENABLED; off (default) it also drives the
     rotor with the gates off, as an active load does."""

@@ -19,7 +19,15 @@ them. An enabling command answering a sample more than the inverter's
 ``max_command_age`` periods old does not enable a drive whose gates are off
 (``too_old``, model/inverter.py).
 ``latencies`` collects, per answered sample, the time from sending its
-feedback to receiving the command that answers it.
+feedback to receiving the command that answers it; ``send_lateness`` the time from
+each deadline to the feedback it sent.
+
+The idle slot (``on_idle``): work that is not the loop's (motor_sim's true-state
+batches) runs once per period where it delays nothing: after the command answering
+the period's sample has been taken, or, with no answer, half a period before the
+next deadline. Run at the deadline it would delay the feedback, and a publish to a
+subscriber in another process takes hundreds of microseconds with the GIL held
+(docs/drive_stack.md), so that every process sharing this interpreter waits too.
 
 Lockstep (``LockstepLoop``): one period per command, as fast as the loop allows,
 deterministic. It sends sample k and waits for the command answering k (``answers
@@ -163,13 +171,16 @@ class RealtimeLoop(_Loop):
 
     def __init__(self, inverter: Inverter, send: Send, receive: Receive,
                  now: Callable[[], float] = time.monotonic,
-                 on_period: Callable[[InverterSample], None] | None = None):
+                 on_period: Callable[[InverterSample], None] | None = None,
+                 on_idle: Callable[[], None] | None = None):
         super().__init__(inverter, send, receive, now, on_period)
         self.Ts = inverter.settings.Ts
         self.missed = 0                    # periods whose feedback could not be sent in time
         self.too_old = 0                   # enabling commands refused: answering a sample too old
         self.lateness: list[float] = []    # wake-up after each deadline [s]
+        self.send_lateness: list[float] = []   # deadline -> its feedback sent [s]
         self._t_k = math.nan               # monotonic time of the current sample
+        self._on_idle = on_idle
 
     def start(self) -> None:
         """Send sample 0 now; the deadline grid starts here."""
@@ -179,13 +190,18 @@ class RealtimeLoop(_Loop):
     def period(self, should_stop: Callable[[], bool] = lambda: False) -> bool:
         """Serve commands until the next deadline, integrate, send the next sample."""
         deadline = self._t_k + self.Ts
+        idle = self._on_idle
         while True:
             if should_stop():
                 return False
             remaining = deadline - self.now()
             if remaining <= 0:
                 break
-            cmd = self._receive(remaining)
+            if idle is not None and remaining <= 0.5 * self.Ts:
+                idle()                            # no answer yet: the idle slot all the same
+                idle = None
+                continue
+            cmd = self._receive(remaining if idle is None else remaining - 0.5 * self.Ts)
             if cmd is not None:
                 self._latency(cmd)
                 # answering an older sample than the one sent at t_k: it missed its latch
@@ -197,6 +213,9 @@ class RealtimeLoop(_Loop):
                 late = age != 0
                 self.inverter.command(cmd.u_d, cmd.u_q, cmd.enable, at=cmd.arrival - self._t_k,
                                       late=late, tag=cmd.counter)
+                if age == 0 and idle is not None:
+                    idle()                        # answered: the rest of the period is idle
+                    idle = None
         late = self.now() - deadline
         self.lateness.append(late)
         due = 1 + int(late // self.Ts)          # > 1: whole periods slept through
@@ -205,4 +224,5 @@ class RealtimeLoop(_Loop):
             self._advance()
         self._t_k += due * self.Ts
         self._send_sample()
+        self.send_lateness.append(self.now() - self._t_k)
         return True

@@ -121,8 +121,9 @@ class MotorSim(Node):
                                      self._lockstep.resend_timeout, self._lockstep.max_resends,
                                      on_period=self._record)
         else:
+            # the batches go out in the period's idle slot, not at its deadline
             self.loop = RealtimeLoop(self.inverter, self._send, self._receive,
-                                     on_period=self._record)
+                                     on_period=self._record, on_idle=self._flush_full)
         self.true_pub = self.create_publisher(Float64MultiArray, TRUE_STATE_TOPIC, OBSERVED_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self.create_subscription(Float64, LOAD_TOPIC, self._on_load, SETPOINT_QOS)
@@ -333,8 +334,13 @@ class MotorSim(Node):
             with self._lock:
                 self._rows.append(row)
                 full = len(self._rows) >= self._batch
-            if full:
-                self._flush()
+            if full and self.mode == 'lockstep':
+                self._flush()                # real time: in the idle slot (_flush_full)
+
+    def _flush_full(self) -> None:
+        """The batch, if full (RealtimeLoop's idle slot, on the clock thread)."""
+        if len(self._rows) >= self._batch > 0:
+            self._flush()
 
     def _flush(self) -> None:
         with self._lock:
@@ -410,10 +416,16 @@ class MotorSim(Node):
             recent = loop.lateness[-window:] if window else loop.lateness
             late = np.asarray(recent) if recent else np.array([math.nan])
             late_p50, late_p99 = np.percentile(late, [50, 99])
+            sent = loop.send_lateness[-window:] if window else loop.send_lateness
+            sent = np.asarray(sent) if sent else np.array([math.nan])
             out.update(missed=loop.missed, too_old_commands=loop.too_old,
                        lateness_p50_s=float(late_p50),
                        lateness_p99_s=float(late_p99),
-                       lateness_max_s=float(np.max(late)))
+                       lateness_max_s=float(np.max(late)),
+                       # deadline -> feedback on the bus (the wake-up, the period's
+                       # integration and the send)
+                       send_lateness_p99_s=float(np.percentile(sent, 99)),
+                       send_lateness_max_s=float(np.max(sent)))
             if window is None and recent:
                 # when the worst wake-up happened: wake-ups before it x Ts, so a lower
                 # bound of the time since the start (missed periods are not counted)
