@@ -277,10 +277,10 @@ def test_realtime_applies_commands_with_their_arrival_offset_and_counts_overruns
     assert loop.missed == 1 and inv.k == 3 and bus.sent[-1].k == 3
 
 
-def test_realtime_idle_slot_runs_once_after_the_answer_or_at_half_the_period():
+def test_realtime_idle_slot_runs_once_after_the_periods_first_command():
     """on_idle (motor_sim's true-state batches): once per period, where it delays
-    nothing: after the command answering the period's sample, else half a period
-    before the deadline; never between the deadline and the feedback."""
+    nothing: right after the period's first command, late or not; a period without
+    one has none; never between the deadline and the feedback."""
     bus = Bus(answer=False)
     inv = make()
     when = []
@@ -291,11 +291,12 @@ def test_realtime_idle_slot_runs_once_after_the_answer_or_at_half_the_period():
     bus.t = 0.2e-3
     loop.period()                                    # answered at 0.2 ms: idle then
     assert when == [(pytest.approx(0.2e-3), 0, 1)]
-    loop.period()                                    # no answer: at 1.5 ms
-    assert len(when) == 2 and when[1] == (pytest.approx(1.5e-3), 1, 2)
-    bus.queue = [ReceivedCommand(1, 0.0, 8.0, True, 2.1e-3)]   # late: answers sample 1
+    loop.period()                                    # no command: no idle slot
+    assert len(when) == 1
+    bus.queue = [ReceivedCommand(1, 0.0, 8.0, True, 2.0e-3),   # late: answers sample 1
+                 ReceivedCommand(2, 0.0, 8.0, True, 2.0e-3)]
     loop.period()
-    assert len(when) == 3 and when[2][0] == pytest.approx(2.5e-3)
+    assert len(when) == 2 and when[1] == (pytest.approx(2.0e-3), 2, 3)   # once
     assert loop.send_lateness == [pytest.approx(0.0)] * 3 and loop.missed == 0
 
 

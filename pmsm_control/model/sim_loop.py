@@ -23,11 +23,12 @@ feedback to receiving the command that answers it; ``send_lateness`` the time fr
 each deadline to the feedback it sent.
 
 The idle slot (``on_idle``): work that is not the loop's (motor_sim's true-state
-batches) runs once per period where it delays nothing: after the command answering
-the period's sample has been taken, or, with no answer, half a period before the
-next deadline. Run at the deadline it would delay the feedback, and a publish to a
-subscriber in another process takes hundreds of microseconds with the GIL held
-(docs/drive_stack.md), so that every process sharing this interpreter waits too.
+batches) runs where it delays nothing: right after the period's first command has
+been taken, the next being a sample away; a period without a command has no idle
+slot. Run at the deadline it would delay the feedback, and while an answer is due it
+would delay taking it; a publish to a subscriber in another process takes hundreds
+of microseconds with the GIL held (docs/drive_stack.md), so that every thread
+sharing this interpreter waits too.
 
 Lockstep (``LockstepLoop``): one period per command, as fast as the loop allows,
 deterministic. It sends sample k and waits for the command answering k (``answers
@@ -197,11 +198,7 @@ class RealtimeLoop(_Loop):
             remaining = deadline - self.now()
             if remaining <= 0:
                 break
-            if idle is not None and remaining <= 0.5 * self.Ts:
-                idle()                            # no answer yet: the idle slot all the same
-                idle = None
-                continue
-            cmd = self._receive(remaining if idle is None else remaining - 0.5 * self.Ts)
+            cmd = self._receive(remaining)
             if cmd is not None:
                 self._latency(cmd)
                 # answering an older sample than the one sent at t_k: it missed its latch
@@ -213,8 +210,8 @@ class RealtimeLoop(_Loop):
                 late = age != 0
                 self.inverter.command(cmd.u_d, cmd.u_q, cmd.enable, at=cmd.arrival - self._t_k,
                                       late=late, tag=cmd.counter)
-                if age == 0 and idle is not None:
-                    idle()                        # answered: the rest of the period is idle
+                if idle is not None:
+                    idle()                        # the next command is a sample away
                     idle = None
         late = self.now() - deadline
         self.lateness.append(late)

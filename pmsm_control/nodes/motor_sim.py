@@ -334,8 +334,10 @@ class MotorSim(Node):
             with self._lock:
                 self._rows.append(row)
                 full = len(self._rows) >= self._batch
-            if full and self.mode == 'lockstep':
-                self._flush()                # real time: in the idle slot (_flush_full)
+            # real time: in the idle slot (_flush_full); at the deadline only where
+            # no command has come for 4 batches' worth of periods
+            if full and (self.mode == 'lockstep' or len(self._rows) >= 4 * self._batch):
+                self._flush()
 
     def _flush_full(self) -> None:
         """The batch, if full (RealtimeLoop's idle slot, on the clock thread)."""
