@@ -267,11 +267,12 @@ class Soak:
                'stats_file': str((self.out / 'motor_sim_stats.json').resolve())}
         bridge = {**bus, 'command_timeout': tm.command_timeout,
                   'feedback_timeout': tm.feedback_timeout}
-        # max_command_lag: the drive held off while its commands act more than 5
-        # periods (10 ms at 2 ms) after their sample: a 12-period delay drove the loop
-        # into an overcurrent trip (docs/soak.md)
+        # max_command_lag: the drive held off while its commands act more than 3
+        # periods (6 ms at 2 ms) after their sample: a 12-period delay drove the loop
+        # into an overcurrent trip, and so did about 5 (an 8.5 ms delay of the
+        # command frames) with the limit at 5, in more than one run (docs/soak.md)
         ctrl = {**self.ctrl_params, 'control_period': tm.Ts, 'delay_compensation': True,
-                'state_timeout': tm.state_timeout, 'max_command_lag': 5}
+                'state_timeout': tm.state_timeout, 'max_command_lag': 3}
         for name, doc in (('motor_sim', sim), ('drive_bridge', bridge), ('speed_controller', ctrl)):
             doc.update(self.overrides.get(name, {}))
         self.ctrl_file = self.out / 'params' / 'speed_controller_nominal.yaml'
