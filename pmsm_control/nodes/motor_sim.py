@@ -333,10 +333,10 @@ class MotorSim(Node):
         if self._batch:
             with self._lock:
                 self._rows.append(row)
-                full = len(self._rows) >= self._batch
+                n = len(self._rows)
             # real time: in the idle slot (_flush_full); at the deadline only where
             # no command has come for 4 batches' worth of periods
-            if full and (self.mode == 'lockstep' or len(self._rows) >= 4 * self._batch):
+            if n >= (self._batch if self.mode == 'lockstep' else 4 * self._batch):
                 self._flush()
 
     def _flush_full(self) -> None:
